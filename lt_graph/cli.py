@@ -86,6 +86,7 @@ def _smooth(args) -> None:
     inputs = read_inputs(args.log, args.scene)
     options = SmootherOptions(strategy=args.strategy, robust=args.robust)
     result = smooth(inputs.log, inputs.scene, options)
+    _warn(result.warnings)
     out = Path(args.out)
     written = []
     if result.path is not None:
@@ -99,6 +100,73 @@ def _smooth(args) -> None:
     written.append(out / "report.html")
     for path in written:
         print(path)
+
+
+def _static_inputs(args):
+    from .io.inputs import read_inputs
+
+    inputs = read_inputs(args.log, args.scene)
+    if inputs.log.kinematic.any():
+        first = int(inputs.log.line[inputs.log.kinematic][0]) if inputs.log.line is not None else None
+        raise InputError(args.log, "has kinematic readings (rows without a point): calibrate and observability take "
+                         "static readings of points; use smooth for a moving target", first)
+    return inputs
+
+
+def _calibrate(args) -> None:
+    from .graph.calibration import CalibrationOptions, calibrate, residual_curve
+    from .io.atomic import write_text
+    from .io.parameters import write_parameters
+    from .report.calibration import calibration_sections
+    from .report.html import Report
+    import json
+
+    inputs = _static_inputs(args)
+    options = CalibrationOptions(procedure=args.procedure, measurements=args.measurements)
+    result = calibrate(inputs.log, inputs.scene, options)
+    _warn(result.warnings)
+    curve = residual_curve(inputs.log, inputs.scene, options) if inputs.log.plane_ids else None
+    report = Report(f"lt-graph calibrate: {args.log}", f"Self-calibration of {args.log} with {args.scene} "
+                    f"({args.procedure}, {args.measurements}).")
+    calibration_sections(report, result, inputs.log, Path(args.log).name, curve)
+    out = Path(args.out)
+    write_parameters(out / "parameters.json", result.parameters)
+    write_text(out / "observability.json", json.dumps(result.observability.to_json() if result.observability else
+                                                      {"format": "lt-graph observability v1", "n_parameters": 0,
+                                                       "rank": 0, "condition_number": None, "singular_values": [],
+                                                       "unobservable": []}, indent=1) + "\n")
+    report.write(out / "report.html")
+    for name in ("parameters.json", "observability.json", "report.html"):
+        print(out / name)
+
+
+def _observability(args) -> None:
+    from .graph.build import build
+    from .graph.calibration import target_points
+    from .graph.model_observability import observability_of
+    from .graph.stack import with_large_stack
+    from .io.atomic import write_text
+    import json
+
+    inputs = _static_inputs(args)
+    log, scene = inputs.log, inputs.scene
+
+    def analyse():
+        model = build(log, scene, None, None, None, target_points(log, scene), angles=args.measurements != "distance")
+        return observability_of(model, model.initial, scene)
+
+    result = with_large_stack(analyse)
+    for i, direction in enumerate(result.directions):
+        note = result.direction_notes[i] if i < len(result.direction_notes) else None
+        print(f"lt-graph: warning: not determined by the data: {note or direction}", file=sys.stderr)
+    out = Path(args.out)
+    write_text(out / "observability.json", json.dumps(result.to_json(), indent=1) + "\n")
+    print(out / "observability.json")
+
+
+def _warn(warnings) -> None:
+    for warning in warnings:
+        print(f"lt-graph: warning: {warning}", file=sys.stderr)
 
 
 def _positive_float(text: str) -> float:
@@ -160,6 +228,32 @@ def build_parser() -> argparse.ArgumentParser:
                    "modes re-estimated from the smoothed states (viterbi, default)")
     p.add_argument("--robust", choices=("huber", "cauchy"), help="robust loss on the reading factors")
     p.set_defaults(run=_smooth)
+
+    p = commands.add_parser("calibrate", help="static / multi-beam self-calibration: parameters.json, "
+                            "observability.json, report", description="Self-calibration from static readings of "
+                            "points (Zhuang et al. section 3): tracker poses, beam-length offsets, gimbal-mirror or "
+                            "alignment parameters and planes (known or free, as the scene says), points as nuisance. "
+                            "Writes parameters.json (unbounded sigmas null, with the reason), observability.json and "
+                            "report.html.")
+    p.add_argument("log")
+    p.add_argument("--scene", required=True)
+    p.add_argument("--out", required=True, help="output folder (created if missing)")
+    p.add_argument("--procedure", choices=("one-shot", "two-stage"), default="one-shot",
+                   help="one joint solve (default), or the paper's two stages (each tracker alone, then translations "
+                   "and beam-length offsets)")
+    p.add_argument("--measurements", choices=("angles-and-distance", "distance"), default="angles-and-distance",
+                   help="use the angles as measurements (default) or the distances only (fig. 7 against fig. 8)")
+    p.set_defaults(run=_calibrate)
+
+    p = commands.add_parser("observability", help="observability.json of a static log without solving",
+                            description="Rank, condition number, singular values and named null space of the "
+                            "measurement Jacobian at the scene's values (priors left out; points eliminated), as "
+                            "formats spec section 3 defines them.")
+    p.add_argument("log")
+    p.add_argument("--scene", required=True)
+    p.add_argument("--out", required=True, help="output folder (created if missing)")
+    p.add_argument("--measurements", choices=("angles-and-distance", "distance"), default="angles-and-distance")
+    p.set_defaults(run=_observability)
 
     p = commands.add_parser("check", help="validate a log against its scene and summarise them",
                             description="Read and validate LOG and SCENE as every estimating command does; "

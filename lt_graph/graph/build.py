@@ -100,7 +100,8 @@ def _robust(noise: gtsam.noiseModel.Base, robust: str | None, k: float | None):
     return gtsam.noiseModel.Robust.Create(estimator, noise)
 
 
-def _pose(tracker: TrackerSpec) -> gtsam.Pose3:
+def scene_pose(tracker: TrackerSpec) -> gtsam.Pose3:
+    """The scene's world-from-tracker pose as a ``gtsam.Pose3``."""
     pose = TrackerPose.of(tracker)
     return gtsam.Pose3(gtsam.Rot3(pose.rotation), pose.position)
 
@@ -122,8 +123,12 @@ def epochs_of(log: Log) -> tuple[np.ndarray, np.ndarray]:
 def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_modes: Sequence[str] | None,
           motion: MotionSettings | None, initial_points: dict[int, np.ndarray] | None = None,
           robust: str | None = None, robust_k: float | None = None,
-          initial_state_sigmas: np.ndarray | None = None) -> ModelGraph:
-    """The whole graph; ``initial_states`` (n_epochs, 10) and ``interval_modes`` (n_epochs - 1) for kinematic logs."""
+          initial_state_sigmas: np.ndarray | None = None, angles: bool = True) -> ModelGraph:
+    """The whole graph; ``initial_states`` (n_epochs, 10) and ``interval_modes`` (n_epochs - 1) for kinematic logs.
+
+    ``angles=False``: distance-only readings (Zhuang section 3.2): the angles are no measurements;
+    a gimbal-mirror tracker's angles still place the beam on its mirror (the distance sphere, eq. 21).
+    """
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
     unknowns: list[Unknown] = []
@@ -136,7 +141,7 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
     # ---------------------------------------------------------------- trackers
     tracker_setup = []
     for i, tracker in enumerate(scene.trackers):
-        pose0 = _pose(tracker)
+        pose0 = scene_pose(tracker)
         if tracker.reference or (tracker.position_sigma_m is None and tracker.rotation_sigma_rad is None):
             pose_key = pose0  # held fixed: the factors take the pose itself, no variable
         else:
@@ -236,8 +241,10 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
             latency_key, latency = setup["latency_key"], setup["latency"]
         r, h, v = ranges[row], azimuths[row], zeniths[row]
         if tracker.model == "gimbal-mirror":
-            factor = _gimbal_factor(tracker, setup, target_key, model, r, h, v, robust, robust_k)
+            factor = _gimbal_factor(tracker, setup, target_key, model, r, h, v, robust, robust_k, angles)
         else:
+            if not angles:
+                h = v = math.nan
             sigmas = tracker.measurement_sigmas
             present = [not math.isnan(c) for c in (r, h, v)]
             noise = None
@@ -271,9 +278,9 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
                       np.array(reading_rows, int), np.array(motion_indices, int), np.array(priors, int))
 
 
-def _gimbal_factor(tracker, setup, target_key, model, r, h, v, robust, robust_k):
+def _gimbal_factor(tracker, setup, target_key, model, r, h, v, robust, robust_k, angles=True):
     offset_key = setup["offset_key"]
-    if math.isnan(h) or math.isnan(v):
+    if math.isnan(h) or math.isnan(v) or not angles:
         noise = gtsam.noiseModel.Isotropic.Sigma(1, tracker.sigma_range_m)
         return distance_sphere_factor(setup["pose"], target_key, r, 0.0 if math.isnan(h) else h,
                                       0.0 if math.isnan(v) else v, noise=_robust(noise, robust, robust_k),

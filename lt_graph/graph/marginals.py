@@ -43,19 +43,23 @@ class Marginals:
                  factorization=None):
         self._values_dims = {int(k): int(d) for k, d in values.dims().items()}
         self._tree = self._linear = None
+        self._graph, self._values = graph, values
         if factorization is None:
             try:
                 self._marginals = gtsam.Marginals(graph, values)
             except RuntimeError:
-                # Cholesky squares the condition number: a nearly unobservable unknown held only by its
-                # prior (one tracker's latency) can cancel to a non-positive pivot.  Householder QR of the
-                # whitened Jacobian does not square it; the Bayes tree it gives answers the same queries.
-                self._marginals = None
-                self._linear = graph.linearize(values)
-                ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
-                self._tree = self._linear.eliminateMultifrontal(ordering, gtsam.EliminateQR)
+                self._use_qr()
         else:
             self._marginals = gtsam.Marginals(graph, values, factorization)
+
+    def _use_qr(self) -> None:
+        """Cholesky squares the condition number: a nearly unobservable unknown held only by its prior (one
+        tracker's latency, a held pose component) can cancel to a non-positive pivot.  Householder QR of the
+        whitened Jacobian does not square it; the Bayes tree it gives answers the same queries."""
+        self._marginals = None
+        self._linear = self._graph.linearize(self._values)
+        ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(self._graph)
+        self._tree = self._linear.eliminateMultifrontal(ordering, gtsam.EliminateQR)
 
     @property
     def gtsam(self) -> gtsam.Marginals | None:
@@ -92,7 +96,11 @@ class Marginals:
         slices = {k: slice(int(offsets[i]), int(offsets[i + 1])) for i, k in enumerate(keys)}
         matrix = np.empty((offsets[-1], offsets[-1]))
         if self._marginals is not None:
-            joint = self._marginals.jointMarginalCovariance(gtsam.KeyVector(list(keys)))
+            try:
+                joint = self._marginals.jointMarginalCovariance(gtsam.KeyVector(list(keys)))
+            except RuntimeError:  # the joint's own elimination can meet what the per-key one did not
+                self._use_qr()
+                return self.joint(keys)
             for k1 in keys:
                 for k2 in keys:
                     matrix[slices[k1], slices[k2]] = joint.at(k1, k2)

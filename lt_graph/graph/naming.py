@@ -44,7 +44,7 @@ def _rpy_deg(rotation: np.ndarray) -> np.ndarray:
     return to_deg(np.array(rpy_from_rotation(rotation)))
 
 
-def _rpy_jacobian(rotation: gtsam.Rot3, step: float = 1e-7) -> np.ndarray:
+def rpy_jacobian(rotation: gtsam.Rot3, step: float = 1e-7) -> np.ndarray:
     out = np.empty((3, 3))
     for i in range(3):
         delta = np.zeros(3)
@@ -69,7 +69,7 @@ def _blocks_of(unknown: Unknown, values: gtsam.Values) -> list[NamedBlock]:
         pose = values.atPose3(key)
         rotation = pose.rotation()
         j_position = np.hstack([np.zeros((3, 3)), rotation.matrix()])
-        j_rotation = np.hstack([_rpy_jacobian(rotation), np.zeros((3, 3))])
+        j_rotation = np.hstack([rpy_jacobian(rotation), np.zeros((3, 3))])
         return [NamedBlock(f"{owner}.position_m", np.asarray(pose.translation(), float), j_position, key, False),
                 NamedBlock(f"{owner}.rotation_rpy_deg", _rpy_deg(rotation.matrix()), j_rotation, key, False)]
     if unknown.kind in ("latency", "range_offset"):

@@ -27,6 +27,7 @@ parameter components and a note.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,6 +47,7 @@ class Observability:
     directions: tuple[dict[str, float], ...]  # readable basis of the null space
     notes: tuple[str, ...] = ()
     column_norms: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    direction_notes: tuple[str | None, ...] = ()  # per direction: the gauge it is, if any
 
     @property
     def n_parameters(self) -> int:
@@ -64,15 +66,21 @@ class Observability:
     def undetermined(self, threshold: float = SHOWN_COMPONENT) -> dict[str, str]:
         """Parameter components the null space moves, each with a description of its direction."""
         out: dict[str, str] = {}
-        for direction in self.directions:
-            text = describe(direction)
+        for i, direction in enumerate(self.directions):
+            note = self.direction_notes[i] if i < len(self.direction_notes) else None
+            text = note or describe(direction)
             for name in direction:
                 if abs(direction[name]) >= threshold:
                     out.setdefault(name, text)
         return out
 
     def to_json(self) -> dict:
-        unobservable = [{"direction": {k: round(v, 6) for k, v in d.items()}} for d in self.directions]
+        unobservable = []
+        for i, d in enumerate(self.directions):
+            entry = {"direction": {k: round(v, 6) for k, v in d.items()}}
+            if i < len(self.direction_notes) and self.direction_notes[i]:
+                entry["note"] = self.direction_notes[i]
+            unobservable.append(entry)
         unobservable += [{"direction": {}, "note": note} for note in self.notes]
         return {
             "format": "lt-graph observability v1",
@@ -101,8 +109,12 @@ def _readable_basis(null: np.ndarray) -> np.ndarray:
 
 
 def analyse(jacobian: sp.spmatrix, parameter_columns: np.ndarray, names: tuple[str, ...],
-            nuisance_columns: np.ndarray) -> Observability:
-    """Observability of the parameter columns of a whitened Jacobian, nuisance columns eliminated."""
+            nuisance_columns: np.ndarray, gauges: Sequence[tuple[str, np.ndarray]] = ()) -> Observability:
+    """Observability of the parameter columns of a whitened Jacobian, nuisance columns eliminated.
+
+    ``gauges``: named candidate directions over the parameter components (unscaled), e.g. the
+    set-up's rigid motions; those in the null space are reported as such, first.
+    """
     a = sp.csc_matrix(jacobian)
     parameter_columns = np.asarray(parameter_columns, int)
     nuisance_columns = np.asarray(nuisance_columns, int)
@@ -140,12 +152,42 @@ def analyse(jacobian: sp.spmatrix, parameter_columns: np.ndarray, names: tuple[s
     singular = np.sqrt(np.clip(values, 0.0, None))
     zero = singular <= ZERO_RELATIVE * (singular[0] if len(singular) else 0.0)
     null = vectors[:, zero]
-    basis = _readable_basis(null)
-    directions = []
+    gauge_names, gauge_basis, rest = _split_gauges(null, gauges, norms[parameter_columns])
+    basis = np.hstack([gauge_basis, _readable_basis(rest)])
+    directions, direction_notes = [], list(gauge_names) + [None] * rest.shape[1]
     for k in range(basis.shape[1]):
         column = basis[:, k]
         column = column * np.sign(column[np.argmax(np.abs(column))])
         shown = np.flatnonzero(np.abs(column) >= SHOWN_COMPONENT)
         shown = shown[np.argsort(-np.abs(column[shown]))]
         directions.append({names[i]: float(column[i]) for i in shown})
-    return Observability(tuple(names), singular, null, tuple(directions), tuple(notes), norms[parameter_columns])
+    return Observability(tuple(names), singular, null, tuple(directions), tuple(notes), norms[parameter_columns],
+                         tuple(direction_notes))
+
+
+GAUGE_TOLERANCE = 1e-3  # the gauges are finite differences (step 1e-6), the null space an eigenbasis
+
+
+def _split_gauges(null: np.ndarray, gauges, column_norms: np.ndarray) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """The gauges inside the null space (names, unit directions) and an orthonormal basis of the rest of it."""
+    names, kept = [], []
+    for name, direction in gauges:
+        scaled = np.asarray(direction, float) * column_norms
+        size = np.linalg.norm(scaled)
+        if null.shape[1] == 0 or size == 0:
+            continue
+        scaled = scaled / size
+        if np.linalg.norm(scaled - null @ (null.T @ scaled)) <= GAUGE_TOLERANCE:
+            names.append(name)
+            kept.append(scaled)
+    if not kept:
+        return [], np.zeros((null.shape[0], 0)), null
+    gauge = np.column_stack(kept)
+    q, r = np.linalg.qr(gauge)
+    independent = np.abs(np.diag(r)) > 1e-6
+    gauge, q = gauge[:, independent], q[:, independent]
+    names = [n for n, keep in zip(names, independent) if keep]
+    remainder = null - q @ (q.T @ null)
+    u, s, _ = np.linalg.svd(remainder, full_matrices=False)
+    rest = u[:, : null.shape[1] - q.shape[1]]
+    return names, gauge, rest

@@ -48,6 +48,9 @@ from ..models.motion import MODELS, turn_rate_from_kinematics
 from ..models.readings import TrackerPose, local_points
 from ..progress import stage
 from .build import MotionSettings, ModelGraph, build, epochs_of
+from .determinacy import apply_observability
+from .model_observability import observability_of
+from .observability import Observability
 from .marginals import Marginals
 from .naming import named_covariance, named_parameters
 from .solver import SolverParams, SolverResult, optimize
@@ -84,6 +87,8 @@ class SmootherResult:
     covariance: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # their joint covariance
     solves: list[SolverResult] = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
+    observability: Observability | None = None  # of the unknowns at the solution (None without unknowns)
+    warnings: list[str] = field(default_factory=list)  # what the data do not determine
 
 
 def _say(options: SmootherOptions, message: str) -> None:
@@ -291,7 +296,15 @@ def _smooth(log: Log, scene: Scene, options: SmootherOptions) -> SmootherResult:
     if model.epoch_keys:
         path = _path(model, values, marginals)
     seconds["marginals"] = time.perf_counter() - start
-    return SmootherResult(path, parameters, model, values, filtered, whitened, names, covariance, solves, seconds)
+    start = time.perf_counter()
+    observability = None
+    if model.unknowns:
+        _say(options, "observability of the unknowns (measurement Jacobian, priors left out)")
+        observability = observability_of(model, values, scene)
+    parameters, warnings = apply_observability(parameters, observability, scene)
+    seconds["observability"] = time.perf_counter() - start
+    return SmootherResult(path, parameters, model, values, filtered, whitened, names, covariance, solves, seconds,
+                          observability, warnings)
 
 
 def _states_of(model: ModelGraph, values: gtsam.Values) -> np.ndarray:

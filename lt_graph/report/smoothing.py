@@ -16,7 +16,7 @@ COMPONENTS = ("range", "azimuth", "zenith")
 
 def _format_value(value, scale: float = 1.0) -> str:
     array = np.atleast_1d(np.asarray(value, float)) * scale
-    return ", ".join(f"{v:.6g}" for v in array)
+    return ", ".join(f"{v:.6g}" if np.isfinite(v) else "unbounded" for v in array)
 
 
 def parameter_rows(parameters: ParameterSet, truth: ParameterSet | None = None) -> list[list]:
@@ -79,28 +79,65 @@ def smoother_sections(report: Report, result: SmootherResult, title: str, truth:
             s.figure(fig, f"Error against truth: RMSE {out['rmse_m'] * 1e6:.2f} um, ANEES {out['anees']:.2f} "
                           "(3 for a consistent 3-D covariance).")
 
-    s = report.section(f"{title}: estimated instrument parameters")
+    parameter_section(report, f"{title}: estimated instrument parameters", result.parameters,
+                      result.covariance_names, result.covariance, truth_parameters)
+    observability_section(report, f"{title}: what the data determine", result.observability, result.warnings)
+    residual_section(report, f"{title}: residuals", result.whitened)
+    return out
+
+
+def parameter_section(report: Report, title: str, parameters: ParameterSet, covariance_names: list[str],
+                      covariance: np.ndarray, truth_parameters: ParameterSet | None = None) -> None:
+    """The parameter table (with truth where known), the latencies, the correlation heat map."""
+    s = report.section(title)
     header = ["parameter", "value", "sigma"] + (["truth", "error / sigma"] if truth_parameters is not None else [])
-    s.table(header, parameter_rows(result.parameters, truth_parameters),
-            "Every estimated quantity with its marginal sigma (units in the name).")
-    latencies = [p for p in result.parameters.parameters if p.name.endswith(".latency_s")]
+    s.table(header, parameter_rows(parameters, truth_parameters),
+            "Every estimated quantity with its marginal sigma (units in the name; an empty sigma is unbounded: "
+            "the data do not determine it).")
+    latencies = [p for p in parameters.parameters if p.name.endswith(".latency_s")]
     if latencies:
         s.text("Estimated latencies: " + "; ".join(
-            f"{p.name} = {p.value * 1e6:.2f} +- {p.sigma * 1e6:.2f} us" for p in latencies if p.sigma is not None) + ".")
-    if len(result.covariance_names) > 1:
-        sigma = np.sqrt(np.clip(np.diag(result.covariance), 1e-300, None))
-        correlation = result.covariance / np.outer(sigma, sigma)
-        size = max(4.0, 0.35 * len(sigma) + 2)
+            f"{p.name} = {p.value * 1e6:.2f} +- {p.sigma * 1e6:.2f} us" for p in latencies
+            if p.sigma is not None and np.isfinite(p.sigma)) + ".")
+    if len(covariance_names) > 1:
+        sigma = np.sqrt(np.clip(np.diag(covariance), 1e-300, None))
+        correlation = covariance / np.outer(sigma, sigma)
+        size = min(max(4.0, 0.22 * len(sigma) + 2), 16.0)
         fig, ax = plt.subplots(figsize=(size + 1, size))
         shown = ax.imshow(correlation, cmap="RdBu_r", vmin=-1, vmax=1)
-        ax.set_xticks(range(len(sigma)), result.covariance_names, rotation=90, fontsize=7)
-        ax.set_yticks(range(len(sigma)), result.covariance_names, fontsize=7)
+        fontsize = 7 if len(sigma) <= 40 else 5
+        ax.set_xticks(range(len(sigma)), covariance_names, rotation=90, fontsize=fontsize)
+        ax.set_yticks(range(len(sigma)), covariance_names, fontsize=fontsize)
         fig.colorbar(shown, ax=ax, label="correlation")
         ax.set_title("Correlation of the estimated parameters")
         s.figure(fig, "The parameters' correlation matrix (marginal, joint over all unknowns).")
 
-    s = report.section(f"{title}: residuals")
-    whitened = result.whitened
+
+def observability_section(report: Report, title: str, observability, warnings: list[str]) -> None:
+    """Rank, condition number, singular values and the null space in words (formats spec section 3)."""
+    if observability is None:
+        return
+    s = report.section(title)
+    s.text(f"Measurement Jacobian at the solution, priors left out, states and points eliminated: "
+           f"{observability.n_parameters} parameter components, rank {observability.rank}, condition number "
+           f"{observability.condition_number:.3g} (columns scaled to unit norm).")
+    if len(observability.singular_values):
+        fig, ax = plt.subplots(figsize=(8, 3))
+        values = np.clip(observability.singular_values, 1e-300, None)
+        ax.semilogy(np.arange(1, len(values) + 1), values, "o-", ms=3)
+        ax.axhline(values[0] * 1e-9, color="tab:red", lw=0.8, label="zero threshold (1e-9 of the largest)")
+        ax.set_xlabel("index"), ax.set_ylabel("singular value"), ax.legend(fontsize=8)
+        ax.set_title("Singular values of the parameter block (Schur complement)")
+        s.figure(fig, "A gap to the red line is a direction the data do not determine.")
+    if warnings:
+        s.table(["what the data do not determine, or determine only through the priors"], [[w] for w in warnings])
+    else:
+        s.text("Every parameter component is determined by the data.")
+
+
+def residual_section(report: Report, title: str, whitened: np.ndarray) -> None:
+    """Histograms of the whitened reading residuals and a normal QQ plot."""
+    s = report.section(title)
     fig, axes = plt.subplots(1, 4, figsize=(13, 3.2))
     for k, ax in enumerate(axes[:3]):
         values = whitened[:, k][np.isfinite(whitened[:, k])]
@@ -119,4 +156,3 @@ def smoother_sections(report: Report, result: SmootherResult, title: str, truth:
         axes[3].set_xlabel("normal quantile"), axes[3].set_ylabel("whitened residual")
     s.figure(fig, "Whitened reading residuals against the standard normal (black): a consistent noise model gives "
                   "unit width and a straight QQ line.")
-    return out

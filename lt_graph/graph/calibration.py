@@ -1,0 +1,343 @@
+"""Multi-beam self-calibration with planar constraints (Zhuang et al. section 3), in the factor graph.
+
+Issue [6/8].  A static log (every row names a target point, most on a plane) and a scene
+whose ``*_sigma`` entries say what is unknown: the non-reference trackers' poses, the
+beam-length offsets (eq. 10), the gimbal-mirror parameters (section 2, Table 2), the planes
+(``n . p = a``, Table 1; known: the paper's first strategy, free: its second).  Target
+points are nuisance unknowns.  The practical ranges of eq. (40) are the scene's priors,
+never clamps.
+
+Initial points: from each point's readings by the trilateration of eq. (2)-(5)
+(:func:`lt_graph.models.trilateration.multibeam_targets`, the root nearer the trackers'
+angle-and-distance targets) when three gimbal-mirror trackers read it, else the mean of
+the trackers' angle-and-distance targets.
+
+Two procedures (``CalibrationOptions.procedure``):
+
+* ``one-shot``: every unknown in one graph, solved once (Levenberg-Marquardt).
+* ``two-stage`` (the paper's, section 3 and 4.1): **stage 1** calibrates each tracker
+  alone from its own angles and distances: its gimbal-mirror parameters and beam-length
+  offset, with the planes known (its pose is estimated against them) or free (in its
+  own frame: the tracker is its own reference, the planes and points are estimated
+  there, and its pose relative to the reference tracker follows from the points both
+  saw by the closed-form rigid registration of Arun et al. / Horn, Zhuang's [11]);
+  **stage 2** holds the mirror parameters and rotations at stage 1's values and
+  estimates the translations, the beam-length offsets (and free planes) from all the
+  trackers' readings, with angles and distances or with distances only (Case 2,
+  eq. 31-38).  The stage-2 sigmas are conditional on stage 1's values (the
+  correlation between the stages is not carried); the result says so.
+
+``CalibrationOptions.measurements``: ``angles-and-distance`` (default) or ``distance``
+(the angles only place the beam on the mirror, eq. 21; Zhuang fig. 7 against fig. 8).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import gtsam
+import numpy as np
+
+from ..io.log import Log
+from ..io.parameters import ParameterSet
+from ..io.scene import PlaneSpec, Scene, TrackerSpec
+from ..models import gimbal_mirror
+from ..models.frames import rpy_from_rotation
+from ..models.readings import TrackerPose
+from ..models.trilateration import multibeam_targets
+from ..progress import stage as _stage
+from .build import ModelGraph, build
+from .determinacy import apply_observability
+from .marginals import Marginals
+from .model_observability import observability_of
+from .naming import named_covariance, named_parameters
+from .observability import Observability
+from .smoother import initial_points, whitened_residuals
+from .solver import SolverParams, SolverResult, optimize
+from .stack import with_large_stack
+
+__all__ = ["CalibrationOptions", "CalibrationResult", "calibrate", "PROCEDURES", "MEASUREMENTS", "register_points",
+           "target_points", "plane_residuals", "residual_curve", "calibrated_scene"]
+
+PROCEDURES = ("one-shot", "two-stage")
+POOR_FIT = 3.0  # whitened residual RMS above which the result is flagged
+MEASUREMENTS = ("angles-and-distance", "distance")
+
+
+@dataclass(frozen=True)
+class CalibrationOptions:
+    procedure: str = "one-shot"
+    measurements: str = "angles-and-distance"
+    max_iterations: int = 100
+    relative_error_tol: float = 1e-10
+    marginals: bool = True
+    progress: bool = True
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    seconds: float
+    iterations: int
+    error: float  # final cost of the stage's graph
+
+
+@dataclass(eq=False)
+class CalibrationResult:
+    parameters: ParameterSet
+    observability: Observability | None  # of the final graph's unknowns at the solution
+    model: ModelGraph  # the final graph
+    values: gtsam.Values
+    whitened: np.ndarray  # (n_readings, 3) of the final graph
+    points: dict[int, np.ndarray]  # estimated target points (log point index -> world position)
+    covariance_names: list[str] = field(default_factory=list)
+    covariance: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    stages: list[Stage] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    scene: Scene | None = None  # the scene with the calibrated values (for verification)
+
+    @property
+    def seconds(self) -> float:
+        return float(sum(s.seconds for s in self.stages))
+
+
+def _say(options: CalibrationOptions, message: str) -> None:
+    if options.progress:
+        _stage(message)
+
+
+def calibrate(log: Log, scene: Scene, options: CalibrationOptions | None = None) -> CalibrationResult:
+    """Calibrate the scene's unknowns from a static log (on a large-stack thread, as the smoother)."""
+    options = options or CalibrationOptions()
+    if options.procedure not in PROCEDURES:
+        raise ValueError(f"procedure must be one of {PROCEDURES}")
+    if options.measurements not in MEASUREMENTS:
+        raise ValueError(f"measurements must be one of {MEASUREMENTS}")
+    if log.kinematic.any():
+        raise ValueError("calibration takes static readings only (every row names a point)")
+    run = _one_shot if options.procedure == "one-shot" else _two_stage
+    return with_large_stack(lambda: run(log, scene, options))
+
+
+# ------------------------------------------------------------------------------------------------ initial points
+def target_points(log: Log, scene: Scene) -> dict[int, np.ndarray]:
+    """Initial points: eq. (2)-(5) where three gimbal-mirror trackers read a point, else the readings' mean."""
+    points = initial_points(log, scene)
+    gimbals = [k for k, tid in enumerate(log.tracker_ids) if scene.tracker(tid).model == "gimbal-mirror"]
+    if len(gimbals) < 3:
+        return points
+    gimbals = gimbals[:3]
+    trackers = [scene.tracker(log.tracker_ids[k]) for k in gimbals]
+    rows = {}
+    for column, k in enumerate(gimbals):
+        for row in np.flatnonzero(log.tracker == k):
+            rows.setdefault(int(log.point[row]), [None] * 3)[column] = row
+    complete = [j for j, r in rows.items() if all(x is not None for x in r)
+                and not np.isnan(log.range_m[r]).any() and not np.isnan(log.azimuth_rad[r]).any()]
+    if not complete:
+        return points
+    index = np.array([rows[j] for j in complete])
+    poses = [TrackerPose.of(t) for t in trackers]
+    found = multibeam_targets(log.range_m[index], log.azimuth_rad[index], log.zenith_rad[index],
+                              np.stack([p.rotation for p in poses]), np.stack([p.position for p in poses]),
+                              np.stack([gimbal_mirror.params_from_dict(t.alignment) for t in trackers]),
+                              np.array([t.range_offset_m for t in trackers]))
+    for j, point in zip(complete, found):
+        if np.all(np.isfinite(point)):
+            points[j] = point
+    return points
+
+
+# ------------------------------------------------------------------------------------------------ one graph
+def _solve_graph(name: str, log: Log, scene: Scene, options: CalibrationOptions, angles: bool):
+    start = time.perf_counter()
+    model = build(log, scene, None, None, None, target_points(log, scene), angles=angles)
+    _say(options, f"{name}: {model.graph.size()} factors, {model.initial.size()} variables")
+    result: SolverResult = optimize(model.graph, model.initial, SolverParams(
+        max_iterations=options.max_iterations, relative_error_tol=options.relative_error_tol,
+        absolute_error_tol=0.0, diagonal_damping=True, lambda_upper_bound=1e12))  # um-level noise: scale-free damping
+    return model, result, Stage(name, time.perf_counter() - start, result.iterations, result.error)
+
+
+def _finish(log: Log, scene: Scene, model: ModelGraph, values: gtsam.Values, stages: list[Stage],
+            options: CalibrationOptions, warnings: list[str], replaced: ParameterSet | None = None) -> CalibrationResult:
+    """Marginals, named parameters, observability, residuals of the final graph."""
+    start = time.perf_counter()
+    marginals = Marginals(model.graph, values) if options.marginals else None
+    parameters = named_parameters(model, values, marginals, scene)
+    names, covariance = named_covariance(model, values, marginals) if (marginals is not None and model.unknowns) \
+        else ([], np.zeros((0, 0)))
+    if replaced is not None:  # stage-1 quantities that stage 2 held fixed
+        held = set(replaced.names())
+        parameters = ParameterSet(replaced.parameters + tuple(p for p in parameters.parameters if p.name not in held))
+    whitened = whitened_residuals(model, values, log)
+    finite = whitened[np.isfinite(whitened)]
+    parameters = ParameterSet(parameters.parameters, float(np.sqrt(np.mean(finite ** 2))) if finite.size else None,
+                              int(finite.size))
+    observability = observability_of(model, values, scene) if model.unknowns else None
+    parameters, more = apply_observability(parameters, observability, scene)
+    if parameters.rms_whitened is not None and parameters.rms_whitened > POOR_FIT:
+        more.append(f"poor fit: whitened residual RMS {parameters.rms_whitened:.3g} (a local minimum from the scene's "
+                    "guesses, or a model that does not match the data)")
+    points = {j: np.asarray(values.atPoint3(key), float) for j, key in model.point_keys.items()}
+    stages = stages + [Stage("marginals and observability", time.perf_counter() - start, 0, 0.0)]
+    return CalibrationResult(parameters, observability, model, values, whitened, points, names, covariance, stages,
+                             warnings + more, calibrated_scene(scene, parameters))
+
+
+def _one_shot(log: Log, scene: Scene, options: CalibrationOptions) -> CalibrationResult:
+    angles = options.measurements != "distance"
+    model, result, stage = _solve_graph("one-shot joint solve", log, scene, options, angles)
+    return _finish(log, scene, model, result.values, [stage], options, [])
+
+
+# ------------------------------------------------------------------------------------------------ two stages
+def _alone(log: Log, k: int) -> Log:
+    """Tracker k's rows as a one-tracker log."""
+    rows = log.select(log.tracker == k)
+    return replace(rows, tracker=np.zeros(len(rows), rows.tracker.dtype), tracker_ids=(log.tracker_ids[k],))
+
+
+def _plane_in(plane: PlaneSpec, rotation: np.ndarray, position: np.ndarray, tracker: TrackerSpec) -> PlaneSpec:
+    """A world plane n . p = a in a tracker's frame (p = R q + t: (R^T n) . q = a - n . t), priors widened by the pose's."""
+    normal = rotation.T @ np.asarray(plane.normal)
+    offset = plane.offset_m - float(np.dot(plane.normal, position))
+    rotation_sigma = tracker.rotation_sigma_rad or 0.0
+    position_sigma = tracker.position_sigma_m or 0.0
+    normal_sigma = float(np.hypot(plane.normal_sigma_rad or 0.0, rotation_sigma))
+    offset_sigma = float(np.sqrt((plane.offset_sigma_m or 0.0) ** 2 + position_sigma ** 2
+                                 + (rotation_sigma * np.linalg.norm(position)) ** 2))
+    return replace(plane, normal=tuple(normal), offset_m=offset, normal_sigma_rad=normal_sigma or None,
+                   offset_sigma_m=offset_sigma or None)
+
+
+def register_points(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid motion (R, t) with target ~ R source + t, least squares (Arun, Huang & Blostein 1987; Zhuang's [11])."""
+    source, target = np.asarray(source, float), np.asarray(target, float)
+    cs, ct = source.mean(axis=0), target.mean(axis=0)
+    u, _, vt = np.linalg.svd((source - cs).T @ (target - ct))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rotation, ct - rotation @ cs
+
+
+def _two_stage(log: Log, scene: Scene, options: CalibrationOptions) -> CalibrationResult:
+    free_planes = any(p.normal_sigma_rad is not None or p.offset_sigma_m is not None for p in scene.planes)
+    stages: list[Stage] = []
+    calibrated: dict[str, TrackerSpec] = {}
+    stage_one: list = []
+    own_points: dict[str, dict[int, np.ndarray]] = {}
+    for k, tracker_id in enumerate(log.tracker_ids):
+        tracker = scene.tracker(tracker_id)
+        pose = TrackerPose.of(tracker)
+        if free_planes:  # the tracker as its own reference, the planes in its frame
+            alone = replace(tracker, reference=True, position_m=(0.0, 0.0, 0.0), rotation_rpy_rad=(0.0, 0.0, 0.0),
+                            position_sigma_m=None, rotation_sigma_rad=None)
+            planes = tuple(_plane_in(p, pose.rotation, pose.position, tracker) for p in scene.planes)
+        else:
+            alone, planes = tracker, scene.planes
+        sub_scene = Scene((alone,), planes, None)
+        model, result, stage = _solve_graph(f"stage 1, {tracker_id} alone", _alone(log, k), sub_scene, options, True)
+        stages.append(stage)
+        values = result.values
+        own_points[tracker_id] = {j: np.asarray(values.atPoint3(key), float) for j, key in model.point_keys.items()}
+        marginals = Marginals(model.graph, values) if options.marginals else None
+        stage_one.append(named_parameters(model, values, marginals, sub_scene))
+        spec = calibrated_scene(sub_scene, stage_one[-1]).tracker(tracker_id)
+        calibrated[tracker_id] = replace(tracker, alignment=dict(spec.alignment), range_offset_m=spec.range_offset_m,
+                                         **({} if free_planes else {"position_m": spec.position_m,
+                                                                    "rotation_rpy_rad": spec.rotation_rpy_rad}))
+    warnings = []
+    if free_planes:  # each tracker's pose relative to the reference from the points both estimated
+        reference = scene.reference
+        ref_points = own_points[reference.id]
+        ref_pose = TrackerPose.of(reference)
+        for tracker_id, points in own_points.items():
+            if tracker_id == reference.id:
+                continue
+            common = sorted(set(points) & set(ref_points))
+            if len(common) < 3:
+                warnings.append(f"{tracker_id}: fewer than 3 points shared with {reference.id}; pose left at the scene's")
+                continue
+            rotation, position = register_points(np.array([points[j] for j in common]),
+                                                 np.array([ref_points[j] for j in common]))
+            rotation, position = ref_pose.rotation @ rotation, ref_pose.rotation @ position + ref_pose.position
+            calibrated[tracker_id] = replace(calibrated[tracker_id], position_m=tuple(position),
+                                             rotation_rpy_rad=tuple(rpy_from_rotation(rotation)))
+    # stage 2: translations, beam-length offsets (and free planes) from every tracker; the rest held
+    second = Scene(tuple(replace(calibrated.get(t.id, t), rotation_sigma_rad=None, alignment_sigma={})
+                         for t in scene.trackers), scene.planes, scene.motion)
+    angles = options.measurements != "distance"
+    model, result, stage = _solve_graph("stage 2, translations and beam-length offsets", log, second, options, angles)
+    stages.append(stage)
+    held = ParameterSet(tuple(p for ps in stage_one for p in ps.parameters
+                              if ".alignment." in p.name or p.name.endswith("rotation_rpy_deg")))
+    warnings.append("two-stage: the stage-2 sigmas are conditional on stage 1's mirror parameters and rotations")
+    out = _finish(log, second, model, result.values, stages, options, warnings, held)
+    return out
+
+
+# ------------------------------------------------------------------------------------------------ plane residuals
+def plane_residuals(result: CalibrationResult, log: Log) -> dict[str, np.ndarray]:
+    """Per plane: the signed distances (m) of its estimated points from the calibrated plane (fig. 11/12's residue)."""
+    scene = result.scene
+    out: dict[str, np.ndarray] = {}
+    for k, plane_id in enumerate(log.plane_ids):
+        plane = scene.plane(plane_id)
+        normal = np.asarray(plane.normal, float)
+        points = np.unique(log.point[(log.plane == k) & (log.point >= 0)])
+        found = np.array([result.points[int(j)] for j in points if int(j) in result.points]).reshape(-1, 3)
+        out[plane_id] = found @ normal - plane.offset_m
+    return out
+
+
+def residual_curve(log: Log, scene: Scene, options: CalibrationOptions, fractions=(0.25, 0.5, 0.75, 1.0)):
+    """Fig. 11/12: (number of points used, max, mean, min |plane residual|) for calibrations on growing subsets.
+
+    The first ``fraction`` of each plane's points (in log order) are used; the residuals are those of
+    the points used, against the planes that calibration estimated.
+    """
+    rows = []
+    quiet = replace(options, progress=False, marginals=False)
+    for fraction in fractions:
+        keep = np.zeros(len(log), bool)
+        for k in range(len(log.plane_ids)):
+            points = np.unique(log.point[(log.plane == k) & (log.point >= 0)])
+            keep |= np.isin(log.point, points[: max(1, int(round(fraction * len(points))))])
+        keep |= (log.plane < 0) & (log.point >= 0)
+        subset = log.select(keep)
+        result = calibrate(subset, scene, quiet)
+        residuals = np.abs(np.concatenate(list(plane_residuals(result, subset).values()) or [np.zeros(0)]))
+        if residuals.size:
+            rows.append((len(np.unique(subset.point)), float(residuals.max()), float(residuals.mean()),
+                         float(residuals.min())))
+    return rows
+
+
+# ------------------------------------------------------------------------------------------------ results as a scene
+def calibrated_scene(scene: Scene, parameters: ParameterSet) -> Scene:
+    """The scene with its estimated quantities replaced by ``parameters``' values (sigmas unchanged)."""
+    values = {p.name: p.value for p in parameters.parameters}
+    trackers = []
+    for t in scene.trackers:
+        changes = {}
+        if f"{t.id}.position_m" in values:
+            changes["position_m"] = tuple(float(x) for x in values[f"{t.id}.position_m"])
+        if f"{t.id}.rotation_rpy_deg" in values:
+            changes["rotation_rpy_rad"] = tuple(float(x) for x in np.radians(values[f"{t.id}.rotation_rpy_deg"]))
+        if f"{t.id}.range_offset_m" in values:
+            changes["range_offset_m"] = float(values[f"{t.id}.range_offset_m"])
+        if f"{t.id}.latency_s" in values:
+            changes["latency_s"] = float(values[f"{t.id}.latency_s"])
+        alignment = {name: float(values.get(f"{t.id}.alignment.{name}", value)) for name, value in t.alignment.items()}
+        trackers.append(replace(t, alignment=alignment, **changes))
+    planes = []
+    for p in scene.planes:
+        changes = {}
+        if f"{p.id}.normal" in values:
+            changes["normal"] = tuple(float(x) for x in values[f"{p.id}.normal"])
+        if f"{p.id}.offset_m" in values:
+            changes["offset_m"] = float(values[f"{p.id}.offset_m"])
+        planes.append(replace(p, **changes))
+    return Scene(tuple(trackers), tuple(planes), scene.motion)
