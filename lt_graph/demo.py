@@ -325,6 +325,64 @@ def smooth_dataset(report: Report, dataset: Dataset) -> dict:
     return numbers
 
 
+def calibration_section(report: Report, dataset: Dataset) -> dict:
+    """``calibrate`` on the multibeam dataset; one-shot against two-stage, free planes against known (Table 1)."""
+    from dataclasses import replace
+
+    from .graph.calibration import CalibrationOptions, calibrate, residual_curve
+    from .report.calibration import calibration_sections
+    from .sim.multibeam import PLANES
+
+    log, scene = dataset.log, dataset.scene
+    known = Scene(scene.trackers, tuple(replace(p, normal=tuple(n), offset_m=a, normal_sigma_rad=None,
+                                                offset_sigma_m=None) for p, (_, n, a) in zip(scene.planes, PLANES)),
+                  None)
+    options = CalibrationOptions(progress=False)
+    result = calibrate(log, scene, options)
+    numbers = calibration_sections(report, result, log, dataset.name, residual_curve(log, scene, options),
+                                   dataset.truth_parameters)
+    truth = {p.name: p.value for p in dataset.truth_parameters.parameters}
+    rows, runs = [], {}
+    for planes, sc in (("free (the dataset's scene)", scene), ("known (Table 1)", known)):
+        for procedure in ("one-shot", "two-stage"):
+            run = result if (procedure == "one-shot" and sc is scene) else \
+                calibrate(log, sc, replace(options, procedure=procedure))
+            z = []
+            for p in run.parameters.parameters:
+                if p.name in truth and p.sigma is not None and not p.name.endswith(".normal"):
+                    error = np.atleast_1d(np.asarray(p.value, float) - np.asarray(truth[p.name], float))
+                    if p.name.endswith("_deg"):
+                        error = (error + 180.0) % 360.0 - 180.0
+                    z += list(error / np.atleast_1d(np.asarray(p.sigma, float)))
+            z = np.array(z)
+            order = sorted(run.points)
+            point_error = np.linalg.norm(np.array([run.points[j] for j in order]) - dataset.truth.position_m[order],
+                                         axis=1)
+            translation = max(np.linalg.norm(run.parameters[f"{t}.position_m"].value - truth[f"{t}.position_m"])
+                              for t in ("T2", "T3"))
+            runs[(planes, procedure)] = {"seconds": run.seconds, "z_rms": float(np.sqrt(np.mean(z ** 2))),
+                                         "z_max": float(np.max(np.abs(z))), "point_error_mean_m": float(point_error.mean()),
+                                         "translation_error_max_m": float(translation),
+                                         "rms_whitened": run.parameters.rms_whitened,
+                                         "condition_number": run.observability.condition_number}
+            r = runs[(planes, procedure)]
+            rows.append([planes, procedure, f"{r['seconds']:.2f}", f"{r['rms_whitened']:.3f}", f"{r['z_rms']:.2f}",
+                         f"{r['z_max']:.1f}", f"{translation * 1e6:.1f}", f"{r['point_error_mean_m'] * 1e6:.1f}",
+                         f"{r['condition_number']:.3g}"])
+    s = report.section(f"{dataset.name}: one-shot against two-stage calibration")
+    s.table(["planes", "procedure", "time [s]", "whitened RMS", "|error| / sigma, rms", "max",
+             "T2/T3 translation error, max [um]", "point error, mean [um]", "condition number"], rows,
+            "The same readings calibrated four ways. Errors against the simulation's truth; 'error / sigma' over "
+            "every parameter component with a sigma. Two-stage sigmas are conditional on stage 1 (Zhuang's procedure "
+            "does not carry the correlation between the stages), which is why its error / sigma is large: its "
+            "rotations and mirror parameters come from each tracker alone. With free planes the whole set-up's "
+            "orientation rests on the reference tracker's own mirror parameters: the points' world coordinates are "
+            "less certain (hundreds of um) although the fit is as good.")
+    numbers["procedures"] = runs
+    numbers["result"] = result
+    return numbers
+
+
 def run_demo(out: str | os.PathLike, datasets: str | os.PathLike = DATASETS) -> tuple[Path, dict]:
     """Process the shipped datasets and write ``report.html`` into ``out``: its path and each section's numbers."""
     datasets, out = Path(datasets), Path(out)
@@ -351,6 +409,8 @@ def run_demo(out: str | os.PathLike, datasets: str | os.PathLike = DATASETS) -> 
         numbers["twotrackers"] = two
     stage("multibeam: scene and readings")
     numbers["multibeam"] = multibeam_section(report, multibeam)
+    stage("multibeam: self-calibration (one-shot, two-stage; free and known planes)")
+    numbers["calibration"] = calibration_section(report, multibeam)
     path = out / "report.html"
     stage(f"writing {path}")
     report.write(path)

@@ -40,7 +40,7 @@ import gtsam
 import numpy as np
 
 from ..io.log import Log
-from ..io.parameters import ParameterSet
+from ..io.parameters import ParameterEstimate, ParameterSet
 from ..io.scene import PlaneSpec, Scene, TrackerSpec
 from ..models import gimbal_mirror
 from ..models.frames import rpy_from_rotation
@@ -271,8 +271,15 @@ def _two_stage(log: Log, scene: Scene, options: CalibrationOptions) -> Calibrati
     angles = options.measurements != "distance"
     model, result, stage = _solve_graph("stage 2, translations and beam-length offsets", log, second, options, angles)
     stages.append(stage)
-    held = ParameterSet(tuple(p for ps in stage_one for p in ps.parameters
-                              if ".alignment." in p.name or p.name.endswith("rotation_rpy_deg")))
+    held = [p for ps in stage_one for p in ps.parameters if ".alignment." in p.name or p.name.endswith("rotation_rpy_deg")]
+    if free_planes:  # the registered rotations: a closed-form estimate, no covariance of its own
+        for t in second.trackers:
+            if not t.reference and t.id in own_points:
+                rpy = np.degrees(np.asarray(t.rotation_rpy_rad, float))
+                held.append(ParameterEstimate(f"{t.id}.rotation_rpy_deg", rpy, None, None,
+                                              "two-stage: from the rigid registration of stage 1's points, held "
+                                              "fixed in stage 2; no covariance is computed for it"))
+    held = ParameterSet(tuple(held))
     warnings.append("two-stage: the stage-2 sigmas are conditional on stage 1's mirror parameters and rotations")
     out = _finish(log, second, model, result.values, stages, options, warnings, held)
     return out

@@ -69,8 +69,6 @@ def apply_observability(parameters: ParameterSet, observability: Observability |
             note = observability.direction_notes[i] if i < len(observability.direction_notes) else None
             text = note or " + ".join(f"{v:.2f} {k}" for k, v in direction.items())
             warnings.append(f"not determined by the data: {text}")
-        for note in observability.notes:
-            warnings.append(note)
     priors = prior_sigmas(scene)
     out = []
     for p in parameters.parameters:

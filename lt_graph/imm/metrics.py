@@ -25,7 +25,7 @@ from ..io.path import PathEstimate
 from ..io.truth import Truth
 
 __all__ = ["mean_sigma", "position_errors", "rmse", "nees", "anees", "Consistency", "mode_changes",
-           "corner_overshoot", "mode_detection_delay"]
+           "corner_overshoot", "corner_overshoot_sigmas", "mode_detection_delay"]
 
 
 def mean_sigma(path: PathEstimate, mask=None) -> float:
@@ -89,6 +89,23 @@ def corner_overshoot(path: PathEstimate, truth: Truth, window_s: float = 0.3) ->
     start = np.searchsorted(path.time_s, times, side="left")
     stop = np.searchsorted(path.time_s, times + window_s, side="right")
     return np.array([error[a:b].max() if b > a else np.nan for a, b in zip(start, stop)])
+
+
+def corner_overshoot_sigmas(path: PathEstimate, truth: Truth, window_s: float = 0.3,
+                            before_s: float = 0.0) -> np.ndarray:
+    """Per true model change: the largest ``|error| / sigma`` (sigma = sqrt(trace P), the reported scalar
+    sigma of Table II and fig. 5) from ``before_s`` before the change to ``window_s`` after it.
+
+    "No corner overshoot beyond 3 sigma" is this number <= 3 at every change.  For a consistent 3-D
+    covariance ``|e|^2 / trace P`` has mean 1; exceeding 9 has a probability below 1e-5 per epoch
+    with isotropic errors, so the bound holds unless the corner biases the estimate.  (A per-axis
+    bound would be crossed by chance: a 0.3 s window at 1 kHz holds 900 per-axis samples.)
+    """
+    times, _, _ = mode_changes(truth)
+    ratio = np.linalg.norm(position_errors(path, truth), axis=1) / path.sigma_m
+    start = np.searchsorted(path.time_s, times - before_s, side="left")
+    stop = np.searchsorted(path.time_s, times + window_s, side="right")
+    return np.array([ratio[a:b].max() if b > a else np.nan for a, b in zip(start, stop)])
 
 
 def mode_detection_delay(path: PathEstimate, truth: Truth) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -78,6 +78,8 @@ def smoother_sections(report: Report, result: SmootherResult, title: str, truth:
             ax.set_title("Smoothed path against truth")
             s.figure(fig, f"Error against truth: RMSE {out['rmse_m'] * 1e6:.2f} um, ANEES {out['anees']:.2f} "
                           "(3 for a consistent 3-D covariance).")
+            if truth.mode is not None and len(truth.mode):
+                corner_section(s, path, result.filter_path, truth, out)
 
     parameter_section(report, f"{title}: estimated instrument parameters", result.parameters,
                       result.covariance_names, result.covariance, truth_parameters)
@@ -156,3 +158,31 @@ def residual_section(report: Report, title: str, whitened: np.ndarray) -> None:
         axes[3].set_xlabel("normal quantile"), axes[3].set_ylabel("whitened residual")
     s.figure(fig, "Whitened reading residuals against the standard normal (black): a consistent noise model gives "
                   "unit width and a straight QQ line.")
+
+
+def corner_section(s, path, filter_path, truth: Truth, out: dict) -> None:
+    """Corner overshoot in sigmas at each true model change, smoother against the IMM filter."""
+    from ..imm.metrics import corner_overshoot_sigmas, mode_changes
+
+    times, _, _ = mode_changes(truth)
+    if not len(times):
+        return
+    smoothed = corner_overshoot_sigmas(path, truth, 0.3, 0.3)
+    fig, ax = plt.subplots(figsize=(10, 3.2))
+    if filter_path is not None:
+        filtered = corner_overshoot_sigmas(filter_path, truth, 0.3, 0.3)
+        ax.plot(times, filtered, "o", ms=3, label="IMM filter")
+        out["filter_corner_max_sigmas"] = float(np.nanmax(filtered))
+        out["filter_corners_above_3"] = int(np.sum(filtered > 3))
+    ax.plot(times, smoothed, "s", ms=3, label="smoother")
+    ax.axhline(3, color="tab:red", lw=0.8)
+    ax.set_xlabel("time of the true model change [s]"), ax.set_ylabel("max |error| / sigma"), ax.legend()
+    ax.set_title("Corner overshoot: the largest |error| / sqrt(trace P) within 0.3 s of each model change")
+    out["corner_max_sigmas"] = float(np.nanmax(smoothed))
+    out["corners_above_3"] = int(np.sum(smoothed > 3))
+    text = (f"Smoother: at most {out['corner_max_sigmas']:.2f} sigma, {out['corners_above_3']} of {len(times)} "
+            "changes above 3")
+    if "filter_corners_above_3" in out:
+        text += (f"; IMM filter: at most {out['filter_corner_max_sigmas']:.2f} sigma, "
+                 f"{out['filter_corners_above_3']} above 3")
+    s.figure(fig, text + ".")
