@@ -37,6 +37,7 @@ from factors.plane import plane_from_scene, plane_prior_factor, point_on_plane_f
 from factors.spherical import spherical_factor
 from factors.switching import DIMENSION, interval_factor, modes_with_switches
 
+from ..errors import InputError
 from ..io.log import Log
 from ..io.scene import Scene, TrackerSpec
 from ..models import gimbal_mirror, leica_mirror
@@ -241,6 +242,11 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
             latency_key, latency = setup["latency_key"], setup["latency"]
         r, h, v = ranges[row], azimuths[row], zeniths[row]
         if tracker.model == "gimbal-mirror":
+            if math.isnan(h) or math.isnan(v):  # eq. (21): the joint angles place the beam on the mirror
+                raise InputError(log.source or "log", f"tracker {tracker.id} is a gimbal-mirror tracker: its readings "
+                                 "need both joint angles (they place the beam on the mirror, Zhuang eq. 21); use "
+                                 "--measurements distance to leave them out of the fit",
+                                 int(log.line[row]) if log.line is not None else None)
             factor = _gimbal_factor(tracker, setup, target_key, model, r, h, v, robust, robust_k, angles)
         else:
             if not angles:
@@ -280,10 +286,9 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
 
 def _gimbal_factor(tracker, setup, target_key, model, r, h, v, robust, robust_k, angles=True):
     offset_key = setup["offset_key"]
-    if math.isnan(h) or math.isnan(v) or not angles:
+    if not angles:
         noise = gtsam.noiseModel.Isotropic.Sigma(1, tracker.sigma_range_m)
-        return distance_sphere_factor(setup["pose"], target_key, r, 0.0 if math.isnan(h) else h,
-                                      0.0 if math.isnan(v) else v, noise=_robust(noise, robust, robust_k),
+        return distance_sphere_factor(setup["pose"], target_key, r, h, v, noise=_robust(noise, robust, robust_k),
                                       offset_key=offset_key, beam_length_offset_m=setup["offset"],
                                       mirror_key=setup["mirror_key"],
                                       mirror_params=None if setup["mirror_key"] else setup["mirror"],

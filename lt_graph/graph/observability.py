@@ -11,8 +11,9 @@ unknowns (path states, target points).  Then:
 2. the nuisance unknowns are eliminated: ``S = A_p^T A_p - A_p^T A_n (A_n^T A_n)^-1 A_n^T A_p``,
    the Schur complement, by a sparse LU of ``A_n^T A_n`` — never a dense SVD of
    the whole Jacobian;
-3. the singular values are ``sqrt(eig(S))``, largest first; one below 1e-9 of the
-   largest counts as zero; ``rank`` is the number of parameter components less
+3. the singular values are ``sqrt(eig(S))``, largest first, computed as those of the
+   reduced Jacobian ``A_p - A_n (A_n^T A_n)^-1 A_n^T A_p`` (no squaring); one below 1e-9 of
+   the largest (or of 1, the unit columns' scale) counts as zero; ``rank`` is the number of parameter components less
    the null space's dimension; the condition number is the ratio of the largest
    to the smallest non-zero singular value;
 4. the null space is given as directions over named components, brought to a
@@ -121,11 +122,14 @@ def analyse(jacobian: sp.spmatrix, parameter_columns: np.ndarray, names: tuple[s
     if len(names) != len(parameter_columns):
         raise ValueError("one name per parameter column")
     norms = np.sqrt(np.asarray(a.multiply(a).sum(axis=0)).ravel())
+    # a column at rounding level (a pose's rotation that no range sees, 1e-10 against 1e6) is no column:
+    # scaled to unit norm it would look like data
+    norms = np.where(norms > ZERO_RELATIVE * (norms.max() if norms.size else 0.0), norms, 0.0)
     scale = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 0.0)
     a = a @ sp.diags(scale)
     a_p = a[:, parameter_columns].toarray()
     notes: list[str] = []
-    schur = a_p.T @ a_p
+    reduced = a_p
     if len(nuisance_columns):
         a_n = a[:, nuisance_columns]
         h_nn = (a_n.T @ a_n).tocsc()
@@ -144,13 +148,16 @@ def analyse(jacobian: sp.spmatrix, parameter_columns: np.ndarray, names: tuple[s
             ridge = 1e-12 * max(1.0, float(h_nn.diagonal().max()))
             factor = spla.splu((h_nn + ridge * sp.identity(h_nn.shape[0])).tocsc())
             solved = factor.solve(h_np)
-        schur = schur - h_np.T @ solved
-    schur = 0.5 * (schur + schur.T)
-    values, vectors = np.linalg.eigh(schur)
-    order = np.argsort(values)[::-1]
-    values, vectors = values[order], vectors[:, order]
-    singular = np.sqrt(np.clip(values, 0.0, None))
-    zero = singular <= ZERO_RELATIVE * (singular[0] if len(singular) else 0.0)
+        # the parameter columns with the nuisance's span projected out: its singular values are those of the
+        # Schur complement's square root, without the squaring (eigenvalues of S carry ~1e-8 relative noise)
+        reduced = a_p - a_n @ solved
+    if reduced.shape[1]:
+        _, singular, vt = np.linalg.svd(reduced, full_matrices=True)
+        singular = np.concatenate([singular, np.zeros(reduced.shape[1] - len(singular))])
+        vectors = vt.T
+    else:
+        singular, vectors = np.zeros(0), np.zeros((0, 0))
+    zero = singular <= ZERO_RELATIVE * max(singular[0] if len(singular) else 0.0, 1.0)
     null = vectors[:, zero]
     gauge_names, gauge_basis, rest = _split_gauges(null, gauges, norms[parameter_columns])
     basis = np.hstack([gauge_basis, _readable_basis(rest)])
