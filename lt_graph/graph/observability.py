@@ -152,6 +152,8 @@ def analyse(jacobian: sp.spmatrix, parameter_columns: np.ndarray, names: tuple[s
         # Schur complement's square root, without the squaring (eigenvalues of S carry ~1e-8 relative noise)
         reduced = a_p - a_n @ solved
     if reduced.shape[1]:
+        if reduced.shape[0] > reduced.shape[1]:  # a kinematic log: many rows, few parameters; R has the same SVD
+            reduced = np.linalg.qr(reduced, mode="r")
         _, singular, vt = np.linalg.svd(reduced, full_matrices=True)
         singular = np.concatenate([singular, np.zeros(reduced.shape[1] - len(singular))])
         vectors = vt.T
