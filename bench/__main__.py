@@ -12,6 +12,7 @@ BENCHMARKS = {
     "solver": "bench.solver",
     "imm_step": "bench.imm_step",
     "smoother": "bench.smoother",
+    "calibration_peer": "bench.calibration_peer",
 }
 
 

@@ -331,12 +331,10 @@ def calibration_section(report: Report, dataset: Dataset) -> dict:
 
     from .graph.calibration import CalibrationOptions, calibrate, residual_curve
     from .report.calibration import calibration_sections
-    from .sim.multibeam import PLANES
+    from .report.zhuang import known_planes
 
     log, scene = dataset.log, dataset.scene
-    known = Scene(scene.trackers, tuple(replace(p, normal=tuple(n), offset_m=a, normal_sigma_rad=None,
-                                                offset_sigma_m=None) for p, (_, n, a) in zip(scene.planes, PLANES)),
-                  None)
+    known = known_planes(scene, dataset.truth_parameters)
     options = CalibrationOptions(progress=False)
     result = calibrate(log, scene, options)
     numbers = calibration_sections(report, result, log, dataset.name, residual_curve(log, scene, options),
@@ -411,6 +409,10 @@ def run_demo(out: str | os.PathLike, datasets: str | os.PathLike = DATASETS) -> 
     numbers["multibeam"] = multibeam_section(report, multibeam)
     stage("multibeam: self-calibration (one-shot, two-stage; free and known planes)")
     numbers["calibration"] = calibration_section(report, multibeam)
+    stage("multibeam: Zhuang fig. 7 / 8, distance-only against angle-and-distance calibration")
+    from .report.zhuang import zhuang_demo_section
+
+    numbers["zhuang"] = zhuang_demo_section(report)
     path = out / "report.html"
     stage(f"writing {path}")
     report.write(path)

@@ -103,3 +103,17 @@ def test_demo_calibration_one_shot_against_two_stage(demo):
     curve = numbers["calibration"]["curve"]
     assert [c[0] for c in curve] == [24, 45, 66, 90]
     assert all(c[2] < 8e-6 for c in curve)  # mean |plane residual|: the roughness U(+-10 um)
+
+
+def test_demo_zhuang_figures_7_and_8(demo):
+    """Issue [6/8]: the reduced fig. 7/8 study in the demo (6, 12, 20 points per plane, seed 0).
+
+    Measured (scripts/zhuang_simulation.py, 3 seeds, 4-30 points per plane): the paper's two-stage
+    procedure does not give angle-and-distance an order of magnitude over distance-only here (ratio
+    0.27-1.7); the one-shot joint solve is 2.3-6.2x better than distance-only; only the distance-only
+    stage 2 has condition numbers in the paper's 10^3-10^4.
+    """
+    _, numbers = demo
+    zhuang = numbers["zhuang"]
+    assert min(zhuang["one_shot_mean_ratio"]) > 1.5
+    assert all(zhuang["two-stage/distance"]["in_paper_band"])

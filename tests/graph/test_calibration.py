@@ -14,14 +14,8 @@ from lt_graph.graph.calibration import (CalibrationOptions, calibrate, calibrate
 from lt_graph.io.scene import Scene
 from lt_graph.models.frames import rotation_from_rpy
 from lt_graph.sim import write_simulation
-from lt_graph.sim.multibeam import PLANES, simulate
-
-
-def _known_planes(scene: Scene) -> Scene:
-    """The paper's first strategy: the planes known (Table 1), not estimated."""
-    planes = tuple(replace(p, normal=tuple(n), offset_m=a, normal_sigma_rad=None, offset_sigma_m=None)
-                   for p, (_, n, a) in zip(scene.planes, PLANES))
-    return Scene(scene.trackers, planes, None)
+from lt_graph.report.zhuang import known_planes
+from lt_graph.sim.multibeam import simulate
 
 
 def _z_scores(result, truth) -> np.ndarray:
@@ -51,7 +45,7 @@ def test_register_points_recovers_a_rigid_motion():
 
 def test_one_shot_recovers_the_instruments_within_their_sigmas(simulation):
     """Known planes, angles and distances: 42 parameter components, errors consistent with the marginal sigmas."""
-    result = calibrate(simulation.log, _known_planes(simulation.scene), CalibrationOptions(progress=False))
+    result = calibrate(simulation.log, known_planes(simulation.scene, simulation.truth_parameters), CalibrationOptions(progress=False))
     z = _z_scores(result, simulation.truth_parameters)
     assert len(z) == 42
     assert np.sqrt(np.mean(z ** 2)) < 1.6  # 1 for a consistent estimate; 42 draws
@@ -66,7 +60,7 @@ def test_one_shot_recovers_the_instruments_within_their_sigmas(simulation):
 
 def test_two_stage_holds_stage_one_and_refines_translations(simulation):
     """Stage 1 per tracker, stage 2 translations + offsets: the result carries both stages' quantities."""
-    scene = _known_planes(simulation.scene)
+    scene = known_planes(simulation.scene, simulation.truth_parameters)
     result = calibrate(simulation.log, scene, CalibrationOptions(procedure="two-stage", progress=False))
     names = [s.name for s in result.stages]
     assert names[:3] == ["stage 1, T1 alone", "stage 1, T2 alone", "stage 1, T3 alone"]
@@ -82,7 +76,7 @@ def test_two_stage_holds_stage_one_and_refines_translations(simulation):
 
 
 def test_plane_residuals_are_the_roughness(simulation):
-    result = calibrate(simulation.log, _known_planes(simulation.scene), CalibrationOptions(progress=False))
+    result = calibrate(simulation.log, known_planes(simulation.scene, simulation.truth_parameters), CalibrationOptions(progress=False))
     residuals = plane_residuals(result, simulation.log)
     assert set(residuals) == {"P1", "P2", "P3"}
     for values in residuals.values():
@@ -91,7 +85,7 @@ def test_plane_residuals_are_the_roughness(simulation):
 
 
 def test_calibrated_scene_carries_the_values(simulation):
-    result = calibrate(simulation.log, _known_planes(simulation.scene), CalibrationOptions(progress=False))
+    result = calibrate(simulation.log, known_planes(simulation.scene, simulation.truth_parameters), CalibrationOptions(progress=False))
     scene = calibrated_scene(simulation.scene, result.parameters)
     assert np.allclose(scene.tracker("T2").position_m, result.parameters["T2.position_m"].value)
     assert scene.tracker("T3").range_offset_m == pytest.approx(result.parameters["T3.range_offset_m"].value)
@@ -101,7 +95,7 @@ def test_calibrated_scene_carries_the_values(simulation):
 
 def test_an_undetermined_parameter_is_reported_unbounded(simulation):
     """A latency on a static log: no reading moves it; its sigma is null with the reason, not the prior's 1e-5."""
-    scene = _known_planes(simulation.scene)
+    scene = known_planes(simulation.scene, simulation.truth_parameters)
     scene = Scene((replace(scene.trackers[0], latency_sigma_s=1e-5),) + scene.trackers[1:], scene.planes, None)
     result = calibrate(simulation.log, scene, CalibrationOptions(progress=False))
     latency = result.parameters["T1.latency_s"]

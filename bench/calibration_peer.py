@@ -1,0 +1,151 @@
+"""scipy's least_squares (TRF, sparse Jacobian) against our graph on Zhuang's multibeam calibration (issue [6/8]).
+
+The problem: :mod:`lt_graph.sim.multibeam` (Zhuang et al. section 4.1; seed 1, 30 points per
+plane is ``datasets/multibeam``): three gimbal-mirror trackers read every point on three planes;
+unknowns are the points, the T2 and T3 poses (eq. 1), three beam-length offsets (eq. 10), 27
+mirror parameters and the three planes.  Both start from the scene's values and
+:func:`lt_graph.graph.smoother.initial_points`.
+
+* **scipy**: :func:`lt_graph.graph.reference_least_squares.solve`: ``least_squares(method="trf",
+  x_scale="jac")`` with the analytic sparse Jacobian, ftol = xtol = gtol = 1e-15, LSMR subproblems
+  at 1e-15, then up to 4 Gauss-Newton steps (TRF stops where its cost ratios are rounding);
+  "iterations" is nfev / njev + Gauss-Newton steps.
+* **ours**: :func:`lt_graph.graph.build.build` + :func:`lt_graph.graph.solver.optimize`
+  (relative_error_tol 1e-14, absolute_error_tol 1e-20); "iterations" is outer / inner.  At these
+  tolerances the last inner iterations raise lambda to its bound (no decrease is measurable below
+  the cost's rounding), about two thirds of them; the row "default tol" is GTSAM's defaults (1e-5).
+
+Setup is ``ReferenceProblem`` / ``build`` (including the initial points); the covariance is
+``(J^T J)^-1`` by QR of scipy's Jacobian / ``Marginals(...).joint`` of every unknown.  Times are
+the best of 3; the last two columns compare each size's two solutions (max |a - b| / max(|b|, 1)
+over every quantity in SI, and the correlation-scaled relative Frobenius difference of the
+covariances, the graph's mapped from its tangent spaces).
+
+Measured (2-core machine under load from other jobs, so +-50 %): at 30 points per plane scipy
+0.9-1.4 s, ours 2.1-3.8 s at the tight tolerances (8 outer, 26 inner iterations: the lambda-bound
+tail), 1.2-1.5 s at the defaults; at 60, 1.7-3.0 s against 3.2-4.5 s.  Solutions agree to
+1.4e-12 / 2.9e-12, covariances to 4e-10 / 2e-10.  Our iterations cost ~85 ms at 30 points per
+plane, almost all in the gimbal-mirror model called once per reading factor from Python
+(``_geometry``: ~0.5 ms a call, scalar numpy); the reference evaluates it vectorised per tracker.
+The dense QR of the covariance swings 100x with OpenBLAS threads on a loaded machine (0.03 s to
+2.5 s); ``OPENBLAS_NUM_THREADS=1`` keeps it steady.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from lt_graph.graph import keys as K
+from lt_graph.graph.build import build
+from lt_graph.graph.marginals import Marginals
+from lt_graph.graph.reference_least_squares import Calibration, ReferenceProblem, covariance, solve
+from lt_graph.graph.smoother import initial_points
+from lt_graph.graph.solver import SolverParams, optimize
+from lt_graph.sim import multibeam
+
+from .harness import print_table
+
+SEED = 1
+REPEAT = 3
+PARAMS = SolverParams(max_iterations=100, relative_error_tol=1e-14, absolute_error_tol=1e-20)
+KEY_OF = {"point": K.point, "pose": K.pose, "offset": K.offset, "mirror": K.mirror, "plane": K.plane}
+
+
+def _best(function, repeat: int = REPEAT):
+    """(fastest wall-clock seconds, the last run's return value)."""
+    best, out = float("inf"), None
+    for _ in range(repeat):
+        start = time.perf_counter()
+        out = function()
+        best = min(best, time.perf_counter() - start)
+    return best, out
+
+
+def _graph_chart(problem: ReferenceProblem, scene, values) -> np.ndarray:
+    """The graph's solution as the reference's vector x (held quantities from the scene)."""
+    held = problem.unpack(problem.x0)
+    rotations, positions, offsets, mirrors = (dict(d) for d in (held.rotations, held.positions, held.offsets,
+                                                                 held.mirrors))
+    normals, plane_offsets = dict(held.normals), dict(held.plane_offsets)
+    points = []
+    for block in problem.blocks:
+        key = KEY_OF[block.kind](block.index)
+        owner = scene.planes[block.index].id if block.kind == "plane" else (
+            scene.trackers[block.index].id if block.kind != "point" else None)
+        if block.kind == "point":
+            points.append(values.atPoint3(key))
+        elif block.kind == "pose":
+            pose = values.atPose3(key)
+            rotations[owner], positions[owner] = pose.rotation().matrix(), pose.translation()
+        elif block.kind == "offset":
+            offsets[owner] = values.atDouble(key)
+        elif block.kind == "mirror":
+            mirrors[owner] = values.atVector(key)
+        else:
+            plane = values.atOrientedPlane3(key)
+            normals[owner], plane_offsets[owner] = plane.normal().point3(), -plane.distance()
+    return problem.pack(Calibration(np.array(points), rotations, positions, offsets, mirrors, normals, plane_offsets))
+
+
+def _named_difference(problem: ReferenceProblem, x_ours: np.ndarray, x_theirs: np.ndarray) -> float:
+    a, b = problem.unpack(x_ours), problem.unpack(x_theirs)
+    pairs = [(a.points, b.points)]
+    for tid in b.rotations:
+        pairs += [(a.rpy(tid), b.rpy(tid)), (a.positions[tid], b.positions[tid]),
+                  (np.array([a.offsets[tid]]), np.array([b.offsets[tid]])), (a.mirrors[tid], b.mirrors[tid])]
+    for pid in b.normals:
+        pairs += [(a.normals[pid], b.normals[pid]),
+                  (np.array([a.plane_offsets[pid]]), np.array([b.plane_offsets[pid]]))]
+    return max(float((np.abs(u - v) / np.maximum(np.abs(v), 1.0)).max()) for u, v in pairs)
+
+
+def run(quick: bool = False) -> None:
+    sizes = [10] if quick else [30, 60]
+    rows = []
+    for per_plane in sizes:
+        sim = multibeam.simulate(SEED, per_plane)
+        log, scene = sim.log, sim.scene
+
+        t_ref_setup, problem = _best(lambda: ReferenceProblem(log, scene, initial_points(log, scene)))
+        t_ref, reference = _best(lambda: solve(problem))
+        t_ref_cov, theirs = _best(lambda: covariance(reference.jac))
+
+        t_build, model = _best(lambda: build(log, scene, None, None, None, initial_points(log, scene)))
+        t_ours, result = _best(lambda: optimize(model.graph, model.initial, PARAMS))
+        keys = [KEY_OF[b.kind](b.index) for b in problem.blocks]
+        t_ours_cov, joint = _best(lambda: Marginals(model.graph, result.values).joint(keys).matrix)
+
+        x_ours = _graph_chart(problem, scene, result.values)
+        bases = {b.index: result.values.atOrientedPlane3(K.plane(b.index)).normal().basis()
+                 for b in problem.blocks if b.kind == "plane"}
+        chart = problem.chart_from_tangent(x_ours, bases)
+        ours = chart @ joint @ chart.T
+        d = np.sqrt(np.diag(theirs))
+        cov_diff = np.linalg.norm((ours - theirs) / np.outer(d, d)) / np.linalg.norm(theirs / np.outer(d, d))
+        par_diff = _named_difference(problem, x_ours, reference.x)
+
+        size = [per_plane, problem.width, problem.n_residuals]
+        rows.append(size + ["scipy TRF", t_ref_setup, t_ref,
+                            f"{reference.nfev}/{reference.njev}+{len(reference.gauss_newton_steps)}",
+                            f"{reference.cost:.10f}", t_ref_cov, "", ""])
+        rows.append(size + ["ours LM", t_build, t_ours, f"{result.iterations}/{result.inner_iterations}",
+                            f"{result.error:.10f}", t_ours_cov, f"{par_diff:.1e}", f"{cov_diff:.1e}"])
+        t_default, default = _best(lambda: optimize(model.graph, model.initial, SolverParams()))
+        default_diff = _named_difference(problem, _graph_chart(problem, scene, default.values), reference.x)
+        rows.append(size + ["ours LM, default tol", "", t_default,
+                            f"{default.iterations}/{default.inner_iterations}", f"{default.error:.10f}", "",
+                            f"{default_diff:.1e}", ""])
+        print(f"  {per_plane} points per plane: scipy {t_ref:.2f} s, ours {t_ours:.2f} s", flush=True)
+    print(f"multibeam calibration (seed {SEED}), 3 gimbal-mirror trackers, 3 free planes; best of {REPEAT}")
+    print_table(["pts/plane", "unknowns", "residuals", "solver", "setup s", "solve s", "iterations", "final cost",
+                 "cov s", "param diff", "cov diff"], rows)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true")
+    run(parser.parse_args().quick)
