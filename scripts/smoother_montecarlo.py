@@ -19,12 +19,13 @@ import numpy as np
 from scipy import stats
 
 
-def one_run(seed: int) -> dict:
+def one_run(seed: int, options: dict | None = None) -> dict:
     from lt_graph.graph.smoother import SmootherOptions, consistency, smooth
+    from lt_graph.imm.metrics import corner_overshoot_sigmas
     from lt_graph.sim import simulate
 
     sim = simulate("cube", seed=seed)
-    result = smooth(sim.log, sim.scene, SmootherOptions(progress=False))
+    result = smooth(sim.log, sim.scene, SmootherOptions(progress=False, **(options or {})))
     path, filtered = result.path, result.filter_path
     truth = sim.truth.position_at(path.time_s)
     filter_error = filtered.position_m - sim.truth.position_at(filtered.time_s)
@@ -38,6 +39,8 @@ def one_run(seed: int) -> dict:
         "imm_rmse": float(np.sqrt(np.mean(np.sum(filter_error[steady] ** 2, axis=1)))),
         "imm_sigma": float(filtered.sigma_m[steady].mean()),
         "latency_z": float((latency.value - sim.truth_parameters["T1.latency_s"].value) / latency.sigma),
+        "corners": corner_overshoot_sigmas(path, sim.truth, 0.3, 0.3),
+        "imm_corners": corner_overshoot_sigmas(filtered, sim.truth, 0.3, 0.3),
     }
 
 
@@ -46,11 +49,16 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=20)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--first-seed", type=int, default=100)
+    parser.add_argument("--strategy", choices=("viterbi", "imm"), default="viterbi")
+    parser.add_argument("--jerk-psd-floor", type=float, help="SmootherOptions.jerk_psd_floor (default: its default)")
     args = parser.parse_args()
+    options = {"strategy": args.strategy}
+    if args.jerk_psd_floor is not None:
+        options["jerk_psd_floor"] = args.jerk_psd_floor
     start = time.perf_counter()
     seeds = range(args.first_seed, args.first_seed + args.runs)
     with ProcessPoolExecutor(args.jobs) as pool:
-        runs = list(pool.map(one_run, seeds))
+        runs = list(pool.map(one_run, seeds, [options] * len(seeds)))
     nees = np.array([r["nees"] for r in runs])
     n = len(runs)
     low, high = stats.chi2.ppf([0.025, 0.975], 3 * n) / n
@@ -69,6 +77,11 @@ def main() -> None:
     z = np.array([r["latency_z"] for r in runs])
     print(f"mean sigma / IMM's: {ratio_sigma:.3f}; RMSE / IMM's: {ratio_rmse:.3f}; latency z: mean {z.mean():+.2f}, "
           f"rms {np.sqrt(np.mean(z**2)):.2f} (1 when the latency sigma is honest)")
+    corners, imm_corners = np.concatenate([r["corners"] for r in runs]), np.concatenate([r["imm_corners"] for r in runs])
+    print(f"corner overshoot (max |e| / sqrt(trace P) within 0.3 s of a true model change, {len(corners)} changes): "
+          f"smoother max {np.nanmax(corners):.2f}, above 3: {int(np.sum(corners > 3))} "
+          f"(runs with any: {sum(int(np.any(r['corners'] > 3)) for r in runs)}); IMM max {np.nanmax(imm_corners):.2f}, "
+          f"above 3: {int(np.sum(imm_corners > 3))}")
 
 
 if __name__ == "__main__":

@@ -75,17 +75,16 @@ def test_demo_smoother_targets_on_the_shipped_runs(demo):
 
 
 def test_demo_corner_overshoot_against_the_imm(demo):
-    """Issue [5/8]'s corner target, measured (max |error| / sqrt(trace P) within 0.3 s of each of the 72 changes).
+    """Issue [5/8]'s corner target: max |error| / sqrt(trace P) within 0.3 s of each of the 72 true model
+    changes of datasets/cube is at most 3 (measured 2.44; the IMM filter 4.35, 12 changes above 3).
 
-    Measured on datasets/cube: smoother at most 3.14 sigma with 4 changes above 3 (two acceleration
-    episodes, at 15.5-15.75 s and 21.55-21.75 s); the IMM filter 4.35 with 12 above 3.  The bound of 3
-    is not met everywhere: this guards what is measured.
+    Over 20 Monte Carlo seeds (scripts/smoother_montecarlo.py) 2 of 1,440 changes exceeded 3 (max 3.37, one run).
     """
     _, numbers = demo
     cube = numbers["cube_smoother"]
-    assert cube["corner_max_sigmas"] < 3.5
-    assert cube["corner_max_sigmas"] < cube["filter_corner_max_sigmas"]
-    assert cube["corners_above_3"] <= 6 and cube["corners_above_3"] < cube["filter_corners_above_3"]
+    assert cube["corner_max_sigmas"] <= 3.0
+    assert cube["corners_above_3"] == 0
+    assert cube["filter_corners_above_3"] > 0
 
 
 def test_demo_calibration_one_shot_against_two_stage(demo):

@@ -16,13 +16,17 @@ Issue [5/8].  Steps of :func:`smooth`:
      chain as transition cost, the most probable sequence by the Viterbi
      algorithm, and the graph solved again with it (``passes`` times).
 
-   Measured on the cube scenario (``scripts/smoother_montecarlo.py --runs 20``; CT's jerk density
-   floored at CA's): both about 8 um RMSE (0.58x the IMM filter's); ``imm`` mean sigma 0.53x the
-   filter's, ANEES over the seeds 3.02, 83 % of epochs inside the 95 % band, latency errors of
-   1.79 sigma rms (biased, -1.46 sigma mean: the IMM's mode changes lag the true ones and the
-   latency absorbs the lag), 21 s per run; ``viterbi`` 0.57x, ANEES 2.69, 89 % of epochs inside
-   the band, latency errors of 1.19 sigma rms, 50 s.  ``viterbi`` is the default: its
-   uncertainties are the more honest ones.
+   Measured on the cube scenario (``scripts/smoother_montecarlo.py --runs 20``, session 1, CT's jerk
+   density floored at CA's = 10): both about 8 um RMSE (0.58x the IMM filter's); ``imm`` mean sigma
+   0.53x the filter's, ANEES over the seeds 3.02, 83 % of epochs inside the 95 % band, latency errors of
+   1.79 sigma rms (biased, -1.46 sigma mean: the IMM's mode changes lag the true ones and the latency
+   absorbs the lag), 21 s per run; ``viterbi`` 0.57x, ANEES 2.69, 89 % of epochs inside the band,
+   latency errors of 1.19 sigma rms, 50 s.  ``viterbi`` is the default: its uncertainties are the more
+   honest ones.  With the jerk floor at 40 (``SmootherOptions.jerk_psd_floor``, the default since
+   session 2), ``viterbi`` over the same 20 seeds: sigma 0.628x and RMSE 0.625x the filter's, ANEES 2.61
+   (band [2.02, 4.17]), 88 % of epochs inside the band, latency errors 1.11 sigma rms; corner
+   overshoot (max |e| / sqrt(trace P) within 0.3 s of a true model change) above 3 at 2 of 1,440 changes
+   (max 3.37), the IMM filter's at 280 (max 4.50).
 
 3. **Solve** with the Python-driven Levenberg-Marquardt of :mod:`lt_graph.graph.solver`.
 4. **Marginals**: the 3x3 position covariance of every epoch and the joint
@@ -67,6 +71,11 @@ class SmootherOptions:
     robust: str | None = None  # "huber" | "cauchy"
     robust_k: float | None = None
     psd: dict | None = None  # overrides of the scene's [motion] psd
+    # floor of CA's (and so CT's) jerk density in the smoother [m^2/s^5].  A commanded acceleration starts and
+    # stops within a millisecond; a white-jerk model with the filter's tuning (10 on the cube) resists such a
+    # step over tens of epochs and biases the corners.  Measured on datasets/cube: 10 -> largest corner
+    # |e| / sigma 3.14 (4 of 72 changes above 3); 40 -> 2.44 (none above 3), RMSE 8.2 -> 8.9 um (the IMM's 14.3).
+    jerk_psd_floor: float = 40.0
     turn_rate_psd: float = 25.0
     sigma_idle: float = 1.0
     sigma_switch: float = 5.0
@@ -169,6 +178,7 @@ def _motion_settings(scene: Scene, options: SmootherOptions) -> MotionSettings |
     # turn model does not have): its jerk density is at least CA's.  Measured on the cube (0.75 of the run):
     # with the scene's 1e-2 the modes' fit breaks at the arcs' ends (ANEES 5.9, latency 3 sigma off its
     # truth); with CA's 10, ANEES 2.5, RMSE 8.1 um against the IMM's 14.3 um.
+    psd["ca"] = max(psd["ca"], options.jerk_psd_floor)
     psd["ct"] = max(psd["ct"], psd["ca"])
     psd.update(options.psd or {})
     return MotionSettings(psd, options.turn_rate_psd, options.sigma_idle, options.sigma_switch)
