@@ -13,6 +13,7 @@ BENCHMARKS = {
     "imm_step": "bench.imm_step",
     "smoother": "bench.smoother",
     "calibration_peer": "bench.calibration_peer",
+    "robust": "bench.robust",
 }
 
 

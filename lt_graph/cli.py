@@ -30,7 +30,25 @@ def _simulate(args) -> None:
             raise InputError("--points-per-plane", "applies to the multibeam scenario only")
         options["points_per_plane"] = args.points_per_plane
     simulation = simulate(args.scenario, seed=args.seed, **options)
-    for path in write_simulation(args.out, simulation):
+    faults = None
+    if args.beam_breaks or args.outliers:
+        import numpy as np
+
+        from .sim.faults import with_faults
+
+        try:  # a stream of its own: the same seed gives the same clean readings with or without faults
+            simulation, faults = with_faults(simulation, np.random.default_rng([args.seed, 8]),
+                                             beam_break_count=args.beam_breaks or 0,
+                                             outlier_fraction=args.outliers or 0.0)
+        except ValueError as err:
+            raise InputError("--beam-breaks", str(err)) from None
+    paths = write_simulation(args.out, simulation)
+    if faults is not None:
+        from .sim.faults import write_faults
+
+        paths.append(Path(args.out) / "faults.csv")
+        write_faults(paths[-1], faults, simulation.log)
+    for path in paths:
         print(path)
 
 
@@ -84,7 +102,7 @@ def _smooth(args) -> None:
     from .report.smoothing import smoother_sections
 
     inputs = read_inputs(args.log, args.scene)
-    options = SmootherOptions(strategy=args.strategy, robust=args.robust)
+    options = SmootherOptions(strategy=args.strategy, robust=args.robust, gap_epoch_s=args.gap_epochs)
     result = smooth(inputs.log, inputs.scene, options)
     _warn(result.warnings)
     out = Path(args.out)
@@ -94,6 +112,11 @@ def _smooth(args) -> None:
         written.append(out / "path.csv")
     write_parameters(out / "parameters.json", result.parameters)
     written.append(out / "parameters.json")
+    if args.robust:
+        from .graph.downweighting import reading_weights, write_residuals
+
+        write_residuals(out / "residuals.csv", reading_weights(result, inputs.log), inputs.log)
+        written.append(out / "residuals.csv")
     report = Report(f"lt-graph smooth: {args.log}", f"Joint batch smoothing of {args.log} with {args.scene}.")
     smoother_sections(report, result, Path(args.log).name)
     report.write(out / "report.html")
@@ -179,6 +202,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number in (0, 1], got {text}") from None
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"must be a number in (0, 1], got {text}")
+    return value
+
+
 def _positive_int(text: str) -> int:
     value = int(text)
     if value <= 0:
@@ -201,6 +234,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--points-per-plane", type=_positive_int, help="multibeam: points per plane (default 30)")
     p.add_argument("--duration", type=_positive_float, help="cube, twotrackers: seconds of the path (default: all of it)")
+    p.add_argument("--beam-breaks", type=_positive_int, metavar="N",
+                   help="interrupt the beam N times for 0.05 to 2 s (log-uniform) while the target moves on; "
+                   "the gaps go to faults.csv")
+    p.add_argument("--outliers", type=_fraction, metavar="FRACTION",
+                   help="move this fraction of the readings by 0.1 to 5 mm (log-uniform, random 3-D direction); "
+                   "the corrupted rows go to faults.csv")
     p.set_defaults(run=_simulate)
 
     p = commands.add_parser("filter", help="forward filtering of a kinematic log: path.csv",
@@ -226,7 +265,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strategy", choices=("viterbi", "imm"), default="viterbi",
                    help="motion-model switching: the IMM's most probable mode per interval (imm), or that solution's "
                    "modes re-estimated from the smoothed states (viterbi, default)")
-    p.add_argument("--robust", choices=("huber", "cauchy"), help="robust loss on the reading factors")
+    p.add_argument("--robust", choices=("huber", "cauchy"), help="robust loss on the reading factors; writes "
+                   "residuals.csv (whitened residual, weight and down-weighted flag of every reading)")
+    p.add_argument("--gap-epochs", type=_positive_float, metavar="SECONDS",
+                   help="epochs without readings at most SECONDS apart inside longer gaps (beam breaks): path.csv "
+                   "then has rows, and sigmas, through them (default: none, a gap is one motion interval)")
     p.set_defaults(run=_smooth)
 
     p = commands.add_parser("calibrate", help="static / multi-beam self-calibration: parameters.json, "

@@ -112,23 +112,52 @@ def _vector_prior(values: np.ndarray, names: Sequence[str], sigmas: dict) -> tup
     return sigma, tuple(name for name in names if name in sigmas)
 
 
-def epochs_of(log: Log) -> tuple[np.ndarray, np.ndarray]:
-    """Distinct stamps of the kinematic rows and each kinematic row's epoch index."""
+def epochs_of(log: Log, gap_epoch_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct stamps of the kinematic rows and each kinematic row's epoch index.
+
+    With ``gap_epoch_s``, an interval between stamps longer than that gets epochs without
+    readings, equally spaced at most ``gap_epoch_s`` apart (see :func:`fill_gaps`).
+    """
     rows = np.flatnonzero(log.kinematic)
-    times, inverse = np.unique(log.time_s[rows], return_inverse=True)
+    stamps, inverse = np.unique(log.time_s[rows], return_inverse=True)
     epoch = np.full(len(log), -1, np.int64)
-    epoch[rows] = inverse
+    times = stamps if gap_epoch_s is None else fill_gaps(stamps, gap_epoch_s)
+    epoch[rows] = inverse if len(times) == len(stamps) else np.searchsorted(times, stamps)[inverse]
     return times, epoch
+
+
+def fill_gaps(stamps: np.ndarray, gap_epoch_s: float) -> np.ndarray:
+    """``stamps`` (sorted, distinct) plus equally spaced epochs in every interval longer than ``gap_epoch_s``.
+
+    An interval ``dt`` is cut into ``ceil(dt / gap_epoch_s)`` equal pieces: a beam break
+    (issue [8/8]) then has states, and marginal sigmas, through it, bridged by the motion
+    model alone.
+    """
+    if not gap_epoch_s > 0:
+        raise ValueError(f"gap_epoch_s must be positive, got {gap_epoch_s}")
+    stamps = np.asarray(stamps, float)
+    if len(stamps) < 2:
+        return stamps
+    dt = np.diff(stamps)
+    pieces = np.maximum(1, np.ceil(dt / gap_epoch_s * (1 - 1e-9))).astype(np.int64)
+    if (pieces == 1).all():
+        return stamps
+    start = np.repeat(stamps[:-1], pieces)
+    fraction = (np.arange(int(pieces.sum())) - np.repeat(np.cumsum(pieces) - pieces, pieces)) / np.repeat(pieces, pieces)
+    return np.append(start + fraction * np.repeat(dt, pieces), stamps[-1])
 
 
 def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_modes: Sequence[str] | None,
           motion: MotionSettings | None, initial_points: dict[int, np.ndarray] | None = None,
           robust: str | None = None, robust_k: float | None = None,
-          initial_state_sigmas: np.ndarray | None = None, angles: bool = True) -> ModelGraph:
+          initial_state_sigmas: np.ndarray | None = None, angles: bool = True,
+          gap_epoch_s: float | None = None) -> ModelGraph:
     """The whole graph; ``initial_states`` (n_epochs, 10) and ``interval_modes`` (n_epochs - 1) for kinematic logs.
 
     ``angles=False``: distance-only readings (Zhuang section 3.2): the angles are no measurements;
     a gimbal-mirror tracker's angles still place the beam on its mirror (the distance sphere, eq. 21).
+    ``gap_epoch_s``: epochs without readings inside longer intervals (:func:`epochs_of`); ``initial_states``
+    then has one row per epoch of ``epochs_of(log, gap_epoch_s)``.
     """
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
@@ -199,7 +228,7 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
             plane_setup.append(None)
 
     # ---------------------------------------------------------------- epochs and motion
-    times, epoch = epochs_of(log)
+    times, epoch = epochs_of(log, gap_epoch_s)
     epoch_keys = [K.state(k) for k in range(len(times))]
     motion_indices: list[int] = []
     modes = list(interval_modes or [])

@@ -28,6 +28,11 @@ Issue [5/8].  Steps of :func:`smooth`:
    overshoot (max |e| / sqrt(trace P) within 0.3 s of a true model change) above 3 at 2 of 1,440 changes
    (max 3.37), the IMM filter's at 280 (max 4.50).
 
+   With ``gap_epoch_s`` (issue [8/8], beam breaks) an interval between stamps longer than
+   that gets epochs without readings (:func:`lt_graph.graph.build.fill_gaps`): their initial
+   states lie on the chord between the observed epochs around them (:func:`bridge_gaps`) and
+   every interval touching them is CA, in both strategies (:func:`gap_modes`).
+
 3. **Solve** with the Python-driven Levenberg-Marquardt of :mod:`lt_graph.graph.solver`.
 4. **Marginals**: the 3x3 position covariance of every epoch and the joint
    covariance of the unknowns (:mod:`lt_graph.graph.marginals`), named as in the
@@ -80,6 +85,7 @@ class SmootherOptions:
     sigma_idle: float = 1.0
     sigma_switch: float = 5.0
     max_iterations: int = 30
+    gap_epoch_s: float | None = None  # epochs (path rows) at most this far apart inside longer gaps
     marginals: bool = True
     progress: bool = True
 
@@ -127,6 +133,57 @@ def initial_states(times: np.ndarray, filtered: PathEstimate) -> np.ndarray:
     states[:, model.acceleration_index] = acceleration
     states[:, model.turn_rate_index] = omega
     return states
+
+
+def observed_epochs(log: Log, gap_epoch_s: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """The epochs (:func:`~lt_graph.graph.build.epochs_of`) and which of them have readings."""
+    times, epoch = epochs_of(log, gap_epoch_s)
+    observed = np.zeros(len(times), bool)
+    observed[epoch[epoch >= 0]] = True
+    return times, observed
+
+
+def gap_modes(modes: list[str], observed: np.ndarray, models) -> list[str]:
+    """``modes`` with every interval that touches an epoch without readings set to CA (CV without CA).
+
+    Inside a beam break nothing tells the modes apart; the most permissive linear model
+    keeps the bridge convex (CT's turn rate is free there and its factor nonlinear: measured,
+    a 2 s gap under the IMM's CT gave states of 10 to 170 m/s and sigmas of 3 to 6 m) and its
+    sigma honest (CV's density, 1e-4, bridges a 2 s gap with a sigma of millimetres; the
+    cube's target turns a corner in such a gap, and the CA bridge was up to 186 mm off it).
+    """
+    fill = "ca" if "ca" in models else "cv" if "cv" in models else None
+    if fill is None:
+        return list(modes)
+    blind = ~observed[:-1] | ~observed[1:]
+    return [fill if b else m for m, b in zip(modes, blind)]
+
+
+def bridge_gaps(times: np.ndarray, states: np.ndarray, observed: np.ndarray) -> np.ndarray:
+    """Initial states of epochs without readings: on the chord between the observed epochs around them.
+
+    The filter's path says nothing useful inside a beam break (it predicts, then its first
+    update after a long one can land far off): the positions are interpolated linearly
+    between the bracketing observed epochs, the velocity is the chord's, acceleration and
+    turn rate zero (the CT factor is nonlinear in them; measured: the filter's values left
+    Levenberg-Marquardt in a minimum with 1e5 m/s and 7e3 rad/s states in a 2 s gap).
+    """
+    out = states.copy()
+    layout = MODELS["ct"]
+    known = np.flatnonzero(observed)
+    gaps = np.flatnonzero(~observed)
+    if not len(gaps) or len(known) < 1:
+        return out
+    after = np.clip(np.searchsorted(known, gaps), 1, len(known) - 1)
+    left, right = known[after - 1], known[after]
+    span = np.where(right > left, times[right] - times[left], 1.0)
+    s = np.clip((times[gaps] - times[left]) / span, 0.0, 1.0)[:, None]
+    p_left, p_right = states[left][:, layout.position_index], states[right][:, layout.position_index]
+    out[np.ix_(gaps, layout.position_index)] = p_left + s * (p_right - p_left)
+    out[np.ix_(gaps, layout.velocity_index)] = (p_right - p_left) / span[:, None]
+    out[np.ix_(gaps, layout.acceleration_index)] = 0.0
+    out[gaps, layout.turn_rate_index] = 0.0
+    return out
 
 
 def imm_modes(times: np.ndarray, filtered: PathEstimate) -> list[str]:
@@ -224,13 +281,14 @@ def _solve(model: ModelGraph, values: gtsam.Values, options: SmootherOptions) ->
 
 
 def whitened_residuals(model: ModelGraph, values: gtsam.Values, log: Log) -> np.ndarray:
-    """(n_readings, 3) whitened reading residuals (range, azimuth, zenith; NaN where absent)."""
+    """(n_readings, 3) whitened reading residuals (range, azimuth, zenith; NaN where absent), robust weights not applied."""
     out = np.full((len(model.reading_factors), 3), np.nan)
     present = ~np.isnan(np.column_stack([log.range_m, log.azimuth_rad, log.zenith_rad]))[model.reading_rows]
     for i, index in enumerate(model.reading_factors):
         factor = model.graph.at(int(index))
         residual = np.asarray(factor.unwhitenedError(values), float)
-        whitened = np.asarray(factor.noiseModel().whiten(residual), float)
+        # unweightedWhiten: a Robust model's whiten() returns sqrt(weight) times the whitened residual
+        whitened = np.asarray(factor.noiseModel().unweightedWhiten(residual), float)
         if whitened.size == int(present[i].sum()):
             out[i, present[i]] = whitened
         else:  # a 3-D point residual (gimbal-mirror reading): keep it as is
@@ -251,14 +309,18 @@ def prepare(log: Log, scene: Scene, options: SmootherOptions, seconds: dict | No
         _say(options, "IMM front end: initial path and modes")
         filtered = run_filter(_anchored_rows(log, scene), scene, "imm",
                               FilterOptions(turn_rate_psd=options.turn_rate_psd, progress=options.progress))
-        times, _ = epochs_of(log)
+        times, observed = observed_epochs(log, options.gap_epoch_s)
         states = initial_states(times, filtered)
         modes = imm_modes(times, filtered)
+        if not observed.all():  # epochs without readings (gap_epoch_s)
+            states = bridge_gaps(times, states, observed)
+            modes = gap_modes(modes, observed, scene.motion.models)
     seconds["filter"] = time.perf_counter() - start
     points = initial_points(log, scene)
     start = time.perf_counter()
     _say(options, f"building the graph ({len(log)} readings)")
-    model = build(log, scene, states, modes, motion, points, options.robust, options.robust_k)
+    model = build(log, scene, states, modes, motion, points, options.robust, options.robust_k,
+                  gap_epoch_s=options.gap_epoch_s)
     seconds["build"] = time.perf_counter() - start
     return model, motion, filtered, points
 
@@ -283,8 +345,10 @@ def _smooth(log: Log, scene: Scene, options: SmootherOptions) -> SmootherResult:
             _say(options, "re-estimating the modes from the smoothed states (Viterbi)")
             costs = mode_costs(model, values, motion)
             modes = viterbi_modes(costs, scene.motion.transition_matrix, scene.motion.models)
+            if options.gap_epoch_s is not None:
+                modes = gap_modes(modes, observed_epochs(log, options.gap_epoch_s)[1], scene.motion.models)
             model = build(log, scene, _states_of(model, values), modes, motion, points, options.robust,
-                          options.robust_k)
+                          options.robust_k, gap_epoch_s=options.gap_epoch_s)
             warm = _warm_start(model, values)
             result = _solve(model, warm, options)
             solves.append(result)

@@ -58,6 +58,16 @@ class FilterOptions:
     rate of change of 10 rad/s^2; a random walk covers a change ``d_omega`` over ``tau``
     with ``sqrt(q tau) ~ d_omega``: ``q = 2.5^2 / 0.25 = 25``.  Default 25.
 
+    ``reacquire_s``: after a break in the readings (a beam break) longer than this the
+    filters start afresh from the first complete reading after it, as at the start of the
+    log.  Predicting through a long break and then updating with the angles linearised at
+    a prediction metres off fails: measured on the cube, after a 2 s break the first
+    updates were 3 m off with a 36 um sigma, 0.9 m off 20 ms later, right again after
+    0.1 s.  Over five placements of each break length on the cube (0.1 s after it, worst
+    case): predicting through 0.05 to 0.3 s breaks, <= 85 um and 2.8 sigma; 0.5 s, once
+    2.5 mm and 70 sigma; 0.8 s, 29 mm and 600 sigma; starting afresh, <= 70 um and 2.8
+    sigma at every length.  Default 0.3 s; None: always predict through.
+
     ``kf_psd`` (m^2/s^3), the KF baseline's white-acceleration density: a CV model must
     absorb the robot's velocity changes, 0.5 m/s within 0.25 s (2 m/s^2 ramps); with
     ``sqrt(q tau) ~ d_v``: ``q = 0.5^2 / 0.25 = 1``.  Default 1 (Ulrich: "the variances
@@ -87,6 +97,29 @@ class FilterOptions:
     progress_rows: int = 20000
     compiled: bool = True  # the whole log in compiled code where the estimator allows; False: step by step
     block_rows: int = 4096  # compiled rows between progress updates
+    reacquire_s: float | None = 0.3  # a break in the readings longer than this: start afresh after it
+
+
+def _segments(log, reacquire_s: float) -> list[np.ndarray]:
+    """Row masks of the stretches between breaks longer than ``reacquire_s`` (each with a complete reading)."""
+    kinematic = log.kinematic
+    stamps = np.unique(log.time_s[kinematic])
+    cuts = stamps[1:][np.diff(stamps) > reacquire_s] if len(stamps) > 1 else stamps[:0]
+    complete = kinematic & ~(np.isnan(log.range_m) | np.isnan(log.azimuth_rad) | np.isnan(log.zenith_rad))
+    bounds = [-np.inf]
+    for cut in cuts:  # a stretch without a complete reading cannot start a path: it stays with the one before
+        if (complete & (log.time_s >= bounds[-1]) & (log.time_s < cut)).any() and \
+                (complete & (log.time_s >= cut)).any():
+            bounds.append(float(cut))
+    bounds.append(np.inf)
+    return [(log.time_s >= lo) & (log.time_s < hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
+
+
+def _joined(paths: list[PathEstimate]) -> PathEstimate:
+    return PathEstimate(np.concatenate([p.time_s for p in paths]), np.concatenate([p.position_m for p in paths]),
+                        np.concatenate([p.velocity_m_s for p in paths]),
+                        np.concatenate([p.covariance_m2 for p in paths]),
+                        {m: np.concatenate([p.modes[m] for p in paths]) for m in paths[0].modes})
 
 
 def run_filter(log, scene, method: str, options: FilterOptions | None = None) -> PathEstimate:
@@ -99,6 +132,13 @@ def run_filter(log, scene, method: str, options: FilterOptions | None = None) ->
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     options = options or FilterOptions()
+    if options.reacquire_s is not None and method != "approx":
+        pieces = _segments(log, options.reacquire_s)
+        if len(pieces) > 1:
+            from dataclasses import replace
+
+            once = replace(options, reacquire_s=None)
+            return _joined([run_filter(log.select(rows), scene, method, once) for rows in pieces])
     readings = readings_of(log, scene, dict(options.poses) if options.poses else None)
     return run_readings(readings, scene, method, options)
 
