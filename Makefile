@@ -16,7 +16,7 @@ demo: $(STAMP)
 	$(VENV)/bin/lt-graph demo --out out/demo
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(PY) -m bench all

@@ -187,6 +187,34 @@ def _observability(args) -> None:
     print(out / "observability.json")
 
 
+def _replay(args) -> None:
+    from .replay import replay
+
+    summary = replay(args.log, args.scene, args.lag, args.out, args.parameters)
+    print(summary.path)
+    if summary.parameters_path is not None:
+        print(summary.parameters_path)
+    if getattr(summary, "interrupted", False):
+        print("lt-graph: interrupted: path.csv holds the epochs emitted so far", file=sys.stderr)
+
+
+def _montecarlo(args) -> None:
+    from .montecarlo import run_and_write
+
+    options = {}
+    if args.duration is not None:
+        options["duration_scale"] = args.duration
+    if args.points_per_plane is not None:
+        options["points_per_plane"] = args.points_per_plane
+    try:
+        _, paths = run_and_write(args.scenario, args.runs, args.out, jobs=args.jobs, scheduler=args.scheduler,
+                                 options=options or None, first_seed=args.first_seed)
+    except ValueError as err:
+        raise InputError(args.scenario, str(err)) from None
+    for path in paths:
+        print(path)
+
+
 def _warn(warnings) -> None:
     for warning in warnings:
         print(f"lt-graph: warning: {warning}", file=sys.stderr)
@@ -297,6 +325,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder (created if missing)")
     p.add_argument("--measurements", choices=("angles-and-distance", "distance"), default="angles-and-distance")
     p.set_defaults(run=_observability)
+
+    p = commands.add_parser("replay", help="fixed-lag smoothing of a log as if it streamed: path.csv as it goes",
+                            description="Read LOG as a stream, run the IMM front end online and the smoother's factors "
+                            "in a fixed-lag window; each epoch is written to path.csv (smoothed value, marginal "
+                            "covariance) when it leaves the window, flushed at least every second of log time. "
+                            "Ctrl-C / SIGTERM leave a valid path.csv of what was emitted.")
+    p.add_argument("log")
+    p.add_argument("--scene", required=True)
+    p.add_argument("--lag", required=True, type=float, metavar="SECONDS", help="the window's length in log time")
+    p.add_argument("--out", required=True, help="output folder (created if missing)")
+    p.add_argument("--parameters", help="parameters.json of an earlier smooth / calibrate run: the instruments' "
+                   "values and covariances as priors")
+    p.set_defaults(run=_replay)
+
+    p = commands.add_parser("montecarlo", help="Monte Carlo validation of the stated uncertainties: report.html",
+                            description="Simulate RUNS seeds of a built-in scenario, run filter, smooth and calibrate "
+                            "as applicable, and score the errors against the stated covariances: NEES / ANEES against "
+                            "the chi-square 95 % bands, coverage of the 95 % ellipsoids, RMSE. Writes report.html and "
+                            "results.json.")
+    p.add_argument("scenario", choices=SCENARIOS)
+    p.add_argument("--runs", required=True, type=_positive_int)
+    p.add_argument("--out", required=True, help="output folder (created if missing)")
+    p.add_argument("--jobs", type=_positive_int, help="local processes (default: every CPU)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="a dask.distributed scheduler to run on instead")
+    p.add_argument("--first-seed", type=int, default=1000, help="seed of the first run (default 1000, away from the "
+                   "shipped datasets' seed)")
+    p.add_argument("--duration", type=float, metavar="FRACTION", help="cube, twotrackers: fraction of the path")
+    p.add_argument("--points-per-plane", type=_positive_int, help="multibeam: points per plane")
+    p.set_defaults(run=_montecarlo)
 
     p = commands.add_parser("check", help="validate a log against its scene and summarise them",
                             description="Read and validate LOG and SCENE as every estimating command does; "

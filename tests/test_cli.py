@@ -183,3 +183,29 @@ def test_simulate_duration_shortens_kinematic_scenarios(tmp_path, capsys):
     assert log.time_s[-1] <= 2.5 and len(log) == 2501 + 2000
     code, _, err = run(["simulate", "multibeam", "--out", tmp_path / "mb", "--duration", "2"], capsys)
     assert code == 2 and "applies to the kinematic scenarios" in err
+
+
+def test_replay_writes_path_and_refuses_bad_input(tmp_path, capsys, short_cube):
+    out = tmp_path / "out"
+    code, stdout, _ = run(["replay", short_cube / "log.csv", "--scene", short_cube / "scene.toml", "--lag", "0.2",
+                           "--out", out], capsys)
+    assert code == 0 and (out / "path.csv").exists()
+    rows = (out / "path.csv").read_text().splitlines()
+    assert rows[0].startswith("time_s,x_m") and len(rows) > 1000  # every 1 kHz epoch of the 5 s log
+    log = tmp_path / "log.csv"
+    lines = (short_cube / "log.csv").read_text().splitlines()
+    lines[100] = lines[100].replace(",T1,", ",T1,x")
+    log.write_text("\n".join(lines) + "\n")
+    bad = tmp_path / "bad"
+    code, _, err = run(["replay", log, "--scene", short_cube / "scene.toml", "--lag", "0.2", "--out", bad], capsys)
+    assert code == 2 and f"{log}:101: column 'range_m'" in err
+    assert not bad.exists()
+
+
+def test_montecarlo_writes_report_and_refuses_bad_options(tmp_path, capsys):
+    out = tmp_path / "mc"
+    code, _, _ = run(["montecarlo", "multibeam", "--runs", "2", "--jobs", "1", "--points-per-plane", "5",
+                      "--out", out], capsys)
+    assert code == 0 and (out / "report.html").exists() and (out / "results.json").exists()
+    code, _, err = run(["montecarlo", "multibeam", "--runs", "2", "--duration", "0.5", "--out", tmp_path / "x"], capsys)
+    assert code == 2 and not (tmp_path / "x").exists()

@@ -201,7 +201,8 @@ def test_stopping_rules_and_params():
 
 
 def test_no_gtsam_optimizer_on_custom_factors_elsewhere():
-    """Only the comparison helper in solver.py (and bench/tests) may construct GTSAM's C++ optimizers."""
+    """Only the comparison helper in solver.py (and bench/tests) may construct GTSAM's C++ optimizers; ISAM2 only
+    where its linearization point is held (gtsam-python notes section 1: then nothing is copied per callback)."""
     import pathlib
     root = pathlib.Path(__file__).resolve().parents[2]
     offenders = []
@@ -209,6 +210,7 @@ def test_no_gtsam_optimizer_on_custom_factors_elsewhere():
         for path in (root / folder).rglob("*.py"):
             text = path.read_text()
             for name in ("LevenbergMarquardtOptimizer(", "GaussNewtonOptimizer(", "DoglegOptimizer(", "ISAM2("):
-                if name in text and not (path.name == "solver.py" and path.parent.name == "graph"):
+                held = name == "ISAM2(" and "self.linearization_point = self.isam.getLinearizationPoint()" in text
+                if name in text and not held and not (path.name == "solver.py" and path.parent.name == "graph"):
                     offenders.append(f"{path.relative_to(root)}: {name}")
     assert offenders == []

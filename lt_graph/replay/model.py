@@ -1,0 +1,376 @@
+"""The replay's factors: the batch smoother's, built batch by batch as the rows arrive.
+
+Issue [7/8]: "feeds the same factors as ``smooth``".  Everything here calls the factor
+functions that :func:`lt_graph.graph.build.build` calls, with the same arguments:
+
+* **Unknowns and their priors**: ``build`` on an empty log gives the scene's unknowns
+  (keys, initial values, prior factors: tracker poses, latencies, range offsets, alignment
+  or mirror parameters, planes).  With ``--parameters`` (a previous ``smooth`` or
+  ``calibrate``), each named quantity the file holds replaces its scene prior by a prior at
+  the file's value with the file's covariance (:func:`parameter_priors`); entries with a
+  null sigma (not determined by their run) keep the scene's prior.
+* **Readings**: one factor per row, :func:`factors.spherical.spherical_factor` or the
+  gimbal-mirror factors of ``build``, on the epoch's state (kinematic rows) or on a static
+  point (``Point3``, initialised from its first complete readings by
+  :func:`lt_graph.graph.smoother.initial_points`; its point-on-plane factor comes with it).
+* **Motion**: :func:`factors.switching.interval_factor` per interval.  Its linear factors
+  (cv, ca, switch) depend only on the mode and the step: one is built per distinct
+  ``(mode, dt)`` and its whitened matrices are reused in a new ``LinearContainerFactor``
+  for each interval (8 us instead of 70-330 us); the CT factor is
+  :func:`factors.motion.motion_factor` with its noise model cached per step (what
+  ``interval_factor('ct', ...)`` builds, 10 us instead of 70 us).
+* **First state**: the weak prior ``build`` puts on epoch 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from factors.motion import motion_factor, process_noise_model
+from factors.noise import diagonal
+from factors.plane import plane_prior_factor, point_on_plane_factor
+from factors.spherical import spherical_factor
+from factors.switching import interval_factor
+
+from ..errors import InputError, did_you_mean
+from ..graph import keys as K
+from ..graph.build import (
+    FIXED_SIGMA,
+    STATE_MODEL,
+    ModelGraph,
+    MotionSettings,
+    Unknown,
+    _default_first_sigmas,
+    _gimbal_factor,
+    _robust,
+    build,
+    scene_pose,
+)
+from ..graph.naming import blocks, rpy_jacobian
+from ..graph.smoother import initial_points
+from ..io.log import Log
+from ..io.parameters import ParameterEstimate, ParameterSet
+from ..io.scene import Scene
+from ..models import gimbal_mirror, leica_mirror
+from ..models.frames import rotation_from_rpy
+from ..models.motion import MODELS
+
+__all__ = ["ReplayModel", "empty_log", "parameter_priors"]
+
+_ZERO = np.zeros(MODELS[STATE_MODEL].dimension)
+
+
+def empty_log(scene: Scene) -> Log:
+    """A log without rows, with the scene's id tables."""
+    return Log(np.zeros(0), np.zeros(0, np.int32), scene.tracker_ids, plane_ids=scene.plane_ids)
+
+
+@dataclass
+class _Setup:
+    """One tracker's keys and constants, as ``build`` sets them up."""
+
+    pose: object  # a key or a fixed gtsam.Pose3
+    latency_key: int | None = None
+    latency: float = 0.0
+    offset_key: int | None = None
+    offset: float = 0.0
+    alignment_key: int | None = None
+    alignment: np.ndarray | None = None
+    mirror_key: int | None = None
+    mirror: np.ndarray | None = None
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class ReplayModel:
+    """Factors of the replay, batch by batch (module docstring)."""
+
+    scene: Scene
+    motion: MotionSettings | None
+    parameters: ParameterSet | None = None
+    parameters_source: str = ""
+    robust: str | None = None
+    robust_k: float | None = None
+    base: ModelGraph = field(init=False)
+    _setups: list = field(init=False)
+    _motion_cache: dict = field(init=False, default_factory=dict)
+    _points: dict = field(init=False, default_factory=dict)  # log point index -> key, once initialised
+    _noise_cache: dict = field(init=False, default_factory=dict)
+
+    def __post_init__(self):
+        self.base = build(empty_log(self.scene), self.scene, None, None, self.motion)
+        self._setups = [self._setup(i) for i in range(len(self.scene.trackers))]
+        if self.base.graph.size() != len(self.base.prior_factors):
+            raise RuntimeError("build() of an empty log made factors other than priors")
+
+    # ------------------------------------------------------------------ unknowns
+
+    def _setup(self, i: int) -> _Setup:
+        tracker = self.scene.trackers[i]
+        kinds = {u.kind: u.key for u in self.base.unknowns if u.owner == tracker.id}
+        setup = _Setup(kinds.get("pose", scene_pose(tracker)), kinds.get("latency"), tracker.latency_s,
+                       kinds.get("range_offset"), tracker.range_offset_m)
+        if tracker.model == "leica-mirror":
+            setup.alignment_key = kinds.get("alignment")
+            setup.alignment = leica_mirror.parameter_vector(tracker.alignment)
+        elif tracker.model == "gimbal-mirror":
+            setup.mirror_key = kinds.get("mirror")
+            setup.mirror = gimbal_mirror.params_from_dict(tracker.alignment)
+        return setup
+
+    @property
+    def unknown_keys(self) -> list[int]:
+        return [u.key for u in self.base.unknowns]
+
+    def unknowns(self) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+        """The unknowns' priors and initial values (the first update)."""
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values(self.base.initial)
+        replaced = parameter_priors(self.base, self.scene, self.parameters, self.parameters_source)
+        for index in self.base.prior_factors:
+            factor = self.base.graph.at(int(index))
+            if int(factor.keys()[0]) not in replaced:
+                graph.add(factor)
+        for key, (factor, value) in replaced.items():
+            graph.add(factor)
+            values.update(key, value)
+        return graph, values
+
+    # ------------------------------------------------------------------ states
+
+    @staticmethod
+    def first_state_prior(key: int, state: np.ndarray):
+        """``build``'s weak prior on the first state."""
+        return gtsam.PriorFactorVector(key, np.asarray(state, float),
+                                       gtsam.noiseModel.Diagonal.Sigmas(_default_first_sigmas()))
+
+    def interval(self, mode: str, key_k: int, key_next: int, dt: float):
+        """The motion factor of one interval (module docstring: the same as ``interval_factor``)."""
+        m = self.motion
+        cache_key = (mode, round(float(dt), 12))
+        cached = self._motion_cache.get(cache_key)
+        if cached is None:
+            cached = self._motion_template(mode, float(dt))
+            if len(self._motion_cache) > 4096:
+                self._motion_cache.clear()
+            self._motion_cache[cache_key] = cached
+        if mode == "ct":
+            return motion_factor("ct", key_k, key_next, float(dt), m.psd["ct"], turn_rate_psd=m.turn_rate_psd,
+                                 noise=cached)
+        a_k, a_next, b, unit = cached
+        point = gtsam.Values()
+        point.insert(key_k, _ZERO)
+        point.insert(key_next, _ZERO)
+        return gtsam.LinearContainerFactor(gtsam.JacobianFactor(key_k, a_k, key_next, a_next, b, unit), point)
+
+    def stiffness(self, mode: str, dt: float) -> float:
+        """The largest whitened coefficient of an interval's factor (0 for CT, whose noise is the larger):
+        its square against the readings' information says how ill-conditioned the normal equations get."""
+        if mode == "ct":
+            return 0.0
+        self.interval(mode, K.state(0), K.state(1), dt)  # fills the cache
+        a_k, a_next, _, _ = self._motion_cache[(mode, round(float(dt), 12))]
+        return float(max(np.abs(a_k).max(), np.abs(a_next).max()))
+
+    def _motion_template(self, mode: str, dt: float):
+        m = self.motion
+        if mode == "ct":
+            return process_noise_model("ct", dt, m.psd["ct"], turn_rate_psd=m.turn_rate_psd)
+        k0, k1 = K.state(0), K.state(1)
+        template = interval_factor(mode, k0, k1, dt, m.psd, turn_rate_psd=m.turn_rate_psd, sigma_idle=m.sigma_idle,
+                                   sigma_switch=m.sigma_switch, sigma_turn_switch=m.sigma_turn_switch)
+        point = gtsam.Values()
+        point.insert(k0, _ZERO)
+        point.insert(k1, _ZERO)
+        linear = template.linearize(point)
+        if [int(k) for k in linear.keys()] != [k0, k1]:  # noqa: SIM118 (a gtsam factor, not a dict)
+            raise RuntimeError("unexpected key order in a linear interval factor")
+        a, b = linear.jacobian()  # whitened: the factor's noise is the unit model
+        n = _ZERO.size
+        return (np.ascontiguousarray(a[:, :n]), np.ascontiguousarray(a[:, n:]), np.asarray(b, float),
+                gtsam.noiseModel.Unit.Create(a.shape[0]))
+
+    # ------------------------------------------------------------------ readings
+
+    def reading(self, tracker_index: int, target_key: int, is_state: bool, r: float, h: float, v: float, face: int):
+        """The factor of one row, as ``build`` makes it."""
+        tracker, setup = self.scene.trackers[tracker_index], self._setups[tracker_index]
+        model = STATE_MODEL if is_state else None
+        if tracker.model == "gimbal-mirror":
+            return _gimbal_factor(tracker, setup.as_dict(), target_key, model, r, h, v, self.robust, self.robust_k)
+        present = (not math.isnan(r), not math.isnan(h), not math.isnan(v))
+        return spherical_factor(
+            setup.pose, target_key, range_m=r, azimuth_rad=h, zenith_rad=v, noise=self._noise(tracker_index, present),
+            state_model=model, latency_key=setup.latency_key if model else None,
+            latency_s=setup.latency if model else 0.0, range_offset_key=setup.offset_key if present[0] else None,
+            range_offset_m=setup.offset if tracker.range_kind == "relative" else 0.0,
+            alignment_key=setup.alignment_key, alignment=None if setup.alignment_key else setup.alignment,
+            face=face)
+
+    def _noise(self, tracker_index: int, present: tuple[bool, bool, bool]):
+        """``build``'s reading noise (diagonal of the present components' sigmas, robust if asked), made once per
+        tracker and pattern of present components."""
+        cache_key = (tracker_index, present)
+        noise = self._noise_cache.get(cache_key)
+        if noise is None:
+            sigmas = self.scene.trackers[tracker_index].measurement_sigmas[np.asarray(present)]
+            if self.robust is None:
+                noise = diagonal(sigmas)  # what spherical_factor makes of sigmas= (reading_noise)
+            else:
+                noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(sigmas), self.robust, self.robust_k)
+            self._noise_cache[cache_key] = noise
+        return noise
+
+    # ------------------------------------------------------------------ static points
+
+    def new_points(self, rows: Log, final: bool = False) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, list[int]]:
+        """Variables (and point-on-plane factors) of the static points of ``rows`` seen for the first time that
+        have a complete reading there (``final``: all of them, at the origin if none has; as ``build``)."""
+        graph, values, keys = gtsam.NonlinearFactorGraph(), gtsam.Values(), []
+        static = rows.point >= 0
+        fresh = [int(j) for j in np.unique(rows.point[static]) if int(j) not in self._points]
+        if not fresh:
+            return graph, values, keys
+        guesses = initial_points(rows.select(static & np.isin(rows.point, fresh)), self.scene)
+        for j in fresh:
+            if j not in guesses and not final:
+                continue
+            key = K.point(j)
+            self._points[j] = key
+            values.insert(key, np.asarray(guesses.get(j, np.zeros(3)), float))
+            keys.append(key)
+            plane = self._plane_factor(rows, j, key)
+            if plane is not None:
+                graph.add(plane)
+        return graph, values, keys
+
+    def point_key(self, j: int) -> int | None:
+        return self._points.get(int(j))
+
+    def _plane_factor(self, rows: Log, j: int, key: int):
+        first = np.flatnonzero(rows.point == j)[0]
+        if rows.plane[first] < 0:
+            return None
+        plane = self.scene.plane(rows.plane_ids[rows.plane[first]])
+        index = self.scene.plane_ids.index(plane.id)
+        estimated = plane.normal_sigma_rad is not None or plane.offset_sigma_m is not None
+        if estimated:
+            return point_on_plane_factor(key, plane_key=K.plane(index), roughness_m=plane.roughness_m)
+        return point_on_plane_factor(key, normal=plane.normal, offset_m=plane.offset_m, roughness_m=plane.roughness_m)
+
+
+# ---------------------------------------------------------------------- priors from parameters.json
+
+
+def parameter_priors(base: ModelGraph, scene: Scene, parameters: ParameterSet | None,
+                     source: str = "") -> dict[int, tuple[object, object]]:
+    """``{key: (prior factor, value)}`` for the unknowns ``parameters`` names (module docstring).
+
+    Raises :class:`InputError` for a name that is not an unknown of the scene or a value of the wrong size.
+    """
+    if parameters is None:
+        return {}
+    named = {b.name: b for b in blocks(base, base.initial)}
+    given: dict[str, ParameterEstimate] = {}
+    for i, p in enumerate(parameters.parameters):
+        if p.name not in named:
+            raise InputError(source, f"'{p.name}' is not estimated in the scene{did_you_mean(p.name, named)}",
+                             key=f"parameters[{i}].name")
+        size = named[p.name].jacobian.shape[0]
+        if np.size(p.value) != size:
+            raise InputError(source, f"'{p.name}' needs {size} value(s), got {np.size(p.value)}",
+                             key=f"parameters[{i}].value")
+        if _usable(p):
+            given[p.name] = p
+    out = {}
+    for unknown in base.unknowns:
+        prior = _prior_of(unknown, scene, given, base.initial)
+        if prior is not None:
+            out[unknown.key] = prior
+    return out
+
+
+def _usable(p: ParameterEstimate) -> bool:
+    if p.sigma is None:
+        return False
+    sigma = np.atleast_1d(np.asarray(p.sigma, float))
+    return bool(np.all(np.isfinite(sigma)) and np.all(sigma > 0.0))
+
+
+def _variance(p: ParameterEstimate) -> np.ndarray:
+    if p.covariance is not None and np.all(np.isfinite(p.covariance)):
+        return np.atleast_2d(np.asarray(p.covariance, float))
+    return np.diag(np.atleast_1d(np.asarray(p.sigma, float)) ** 2)
+
+
+def _prior_of(unknown: Unknown, scene: Scene, given: dict, initial: gtsam.Values):
+    owner, key = unknown.owner, unknown.key
+    if unknown.kind == "pose":
+        return _pose_prior(scene.tracker(owner), key, given.get(f"{owner}.position_m"),
+                           given.get(f"{owner}.rotation_rpy_deg"))
+    if unknown.kind in ("latency", "range_offset"):
+        p = given.get(f"{owner}.{'latency_s' if unknown.kind == 'latency' else 'range_offset_m'}")
+        if p is None:
+            return None
+        value = float(np.asarray(p.value, float).ravel()[0])
+        sigma = float(np.sqrt(_variance(p)[0, 0]))
+        return gtsam.PriorFactorDouble(key, value, gtsam.noiseModel.Isotropic.Sigma(1, sigma)), value
+    if unknown.kind in ("alignment", "mirror"):
+        return _vector_prior(scene.tracker(owner), unknown, given, initial.atVector(key))
+    if unknown.kind == "plane":
+        return _plane_prior(scene.plane(owner), key, given.get(f"{owner}.normal"), given.get(f"{owner}.offset_m"))
+    return None
+
+
+def _pose_prior(tracker, key: int, position: ParameterEstimate | None, rotation: ParameterEstimate | None):
+    if position is None and rotation is None:
+        return None
+    t = np.asarray(position.value if position is not None else tracker.position_m, float)
+    rpy_deg = np.asarray(rotation.value, float) if rotation is not None else np.degrees(tracker.rotation_rpy_rad)
+    rot = gtsam.Rot3(rotation_from_rpy(*np.radians(rpy_deg)))
+    pose = gtsam.Pose3(rot, t)
+    sigma_t = tracker.position_sigma_m if tracker.position_sigma_m is not None else FIXED_SIGMA
+    sigma_r = np.degrees(tracker.rotation_sigma_rad) if tracker.rotation_sigma_rad is not None else FIXED_SIGMA
+    cov_t = _variance(position) if position is not None else np.eye(3) * sigma_t**2
+    cov_r = _variance(rotation) if rotation is not None else np.eye(3) * sigma_r**2
+    j_r = np.linalg.inv(rpy_jacobian(rot))  # degrees of roll-pitch-yaw -> tangent rotation (rad)
+    r_t = rot.matrix().T  # world position -> the tangent's translation (tracker frame)
+    tangent = np.zeros((6, 6))
+    tangent[:3, :3] = j_r @ cov_r @ j_r.T
+    tangent[3:, 3:] = r_t @ cov_t @ r_t.T
+    tangent = 0.5 * (tangent + tangent.T)
+    return gtsam.PriorFactorPose3(key, pose, gtsam.noiseModel.Gaussian.Covariance(tangent)), pose
+
+
+def _vector_prior(tracker, unknown: Unknown, given: dict, scene_value: np.ndarray):
+    names = [n for n in unknown.names if f"{tracker.id}.alignment.{n}" in given]
+    if not names:
+        return None
+    value = np.array(scene_value, float)
+    sigma = np.array([tracker.alignment_sigma.get(n, FIXED_SIGMA) for n in unknown.all_names], float)
+    for n in names:
+        p = given[f"{tracker.id}.alignment.{n}"]
+        i = unknown.all_names.index(n)
+        value[i] = float(np.asarray(p.value, float).ravel()[0])
+        sigma[i] = float(np.sqrt(_variance(p)[0, 0]))
+    return gtsam.PriorFactorVector(unknown.key, value, gtsam.noiseModel.Diagonal.Sigmas(sigma)), value
+
+
+def _plane_prior(plane, key: int, normal: ParameterEstimate | None, offset: ParameterEstimate | None):
+    if normal is None and offset is None:
+        return None
+    from factors.plane import plane_from_scene
+
+    n = np.asarray(normal.value, float) if normal is not None else np.asarray(plane.normal, float)
+    d = float(np.asarray(offset.value, float).ravel()[0]) if offset is not None else float(plane.offset_m)
+    # the normal's covariance has rank 2 (tangent plane): its rms angle per tangent direction
+    normal_sigma = float(np.sqrt(np.trace(_variance(normal)) / 2.0)) if normal is not None else \
+        (plane.normal_sigma_rad or FIXED_SIGMA)
+    offset_sigma = float(np.sqrt(_variance(offset)[0, 0])) if offset is not None else (plane.offset_sigma_m or FIXED_SIGMA)
+    return plane_prior_factor(key, n, d, normal_sigma, offset_sigma), plane_from_scene(n, d)
