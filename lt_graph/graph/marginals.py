@@ -67,7 +67,10 @@ class Marginals:
 
     def _marginal(self, key: int) -> np.ndarray:
         if self._marginals is not None:
-            return self._marginals.marginalCovariance(int(key))
+            try:
+                return self._marginals.marginalCovariance(int(key))
+            except RuntimeError:  # as in joint(): a per-key elimination can meet an indeterminate pivot
+                self._use_qr()
         return self._tree.marginalCovariance(int(key))
 
     def covariance(self, key: int) -> np.ndarray:

@@ -169,12 +169,13 @@ def observability_of(model: ModelGraph, values: gtsam.Values, scene: Scene) -> O
         else:  # touched by no measurement
             parameter_blocks.append(sp.csc_matrix((jacobian.shape[0], len(component_names))))
         names += component_names
-    nuisance = [jacobian[:, slices[k]] for k in keys if k not in parameter_keys]
+    nuisance_keys = [k for k in keys if k not in parameter_keys]
+    nuisance = [jacobian[:, np.concatenate([np.arange(slices[k].start, slices[k].stop) for k in nuisance_keys])]] \
+        if nuisance_keys else []  # one slice of all the state and point columns (not one per key)
     n_parameter = sum(b.shape[1] for b in parameter_blocks)
     matrix = sp.hstack(parameter_blocks + nuisance, format="csc")
-    gauges = _gauge_directions(model, values, scene, named)
     return analyse(matrix, np.arange(n_parameter), tuple(names), np.arange(n_parameter, matrix.shape[1]),
-                   gauges=gauges)
+                   gauges=lambda: _gauge_directions(model, values, scene, named))  # only tried if a null space exists
 
 
 def _gauge_directions(model: ModelGraph, values: gtsam.Values, scene: Scene,

@@ -28,7 +28,7 @@ parameter components and a note.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -110,11 +110,13 @@ def _readable_basis(null: np.ndarray) -> np.ndarray:
 
 
 def analyse(jacobian: sp.spmatrix, parameter_columns: np.ndarray, names: tuple[str, ...],
-            nuisance_columns: np.ndarray, gauges: Sequence[tuple[str, np.ndarray]] = ()) -> Observability:
+            nuisance_columns: np.ndarray,
+            gauges: Sequence[tuple[str, np.ndarray]] | Callable[[], Sequence] = ()) -> Observability:
     """Observability of the parameter columns of a whitened Jacobian, nuisance columns eliminated.
 
     ``gauges``: named candidate directions over the parameter components (unscaled), e.g. the
-    set-up's rigid motions; those in the null space are reported as such, first.
+    set-up's rigid motions, or a callable giving them (called only when there is a null space);
+    those in the null space are reported as such, first.
     """
     a = sp.csc_matrix(jacobian)
     parameter_columns = np.asarray(parameter_columns, int)
@@ -161,6 +163,8 @@ def analyse(jacobian: sp.spmatrix, parameter_columns: np.ndarray, names: tuple[s
         singular, vectors = np.zeros(0), np.zeros((0, 0))
     zero = singular <= ZERO_RELATIVE * max(singular[0] if len(singular) else 0.0, 1.0)
     null = vectors[:, zero]
+    if callable(gauges):
+        gauges = gauges() if null.shape[1] else ()
     gauge_names, gauge_basis, rest = _split_gauges(null, gauges, norms[parameter_columns])
     basis = np.hstack([gauge_basis, _readable_basis(rest)])
     directions, direction_notes = [], list(gauge_names) + [None] * rest.shape[1]
