@@ -34,6 +34,7 @@ from .report.smoothing import smoother_sections
 from .report.html import Report, plt
 
 DATASETS = Path(__file__).resolve().parent.parent / "datasets"
+CAMPAIGNS = Path(__file__).resolve().parent.parent / "docs" / "montecarlo"  # scripts/montecarlo_campaigns.py, kept
 
 
 @dataclass(frozen=True, eq=False)
@@ -381,6 +382,39 @@ def calibration_section(report: Report, dataset: Dataset) -> dict:
     return numbers
 
 
+def montecarlo_section(report: Report, folder: Path = CAMPAIGNS) -> dict:
+    """The validation campaigns (100 runs per scenario, too long for the demo), from their kept summary."""
+    import json
+
+    summary_path = folder / "summary.json"
+    if not summary_path.exists():
+        return {}
+    summary = json.loads(summary_path.read_text())
+    s = report.section("Is the stated uncertainty honest? Monte Carlo validation (100 runs per scenario)")
+    s.text(f"{summary.get('note', '')}. The whole report with its plots: {folder / 'report.html'} (in the repository: "
+           "docs/montecarlo/report.html). ANEES over the runs against the chi-square 95 % band of the mean; "
+           "coverage: the share of errors inside the stated 95 % ellipsoid.")
+    rows, out = [], {}
+    for campaign in summary["campaigns"]:
+        for key, method in campaign["methods"].items():
+            for quantity in ("path", "parameters"):
+                block = method.get(quantity)
+                if not isinstance(block, dict) or "anees" not in block:
+                    continue
+                band = block.get("band") or [float("nan")] * 2
+                rows.append([campaign["scenario"], method.get("label", key), quantity, f"{block['anees']:.3f}",
+                             f"[{band[0]:.3f}, {band[1]:.3f}]", f"{block.get('coverage', float('nan')) * 100:.1f} %",
+                             block.get("text", "")])
+                out[(campaign["scenario"], key, quantity)] = block
+        s.text(f"{campaign['scenario']}: {campaign['runs']} runs in {campaign['wall_seconds']:.0f} s on "
+               f"{campaign['workers']} {campaign['backend']}.")
+    s.table(["scenario", "method", "quantity", "ANEES", "95 % band", "coverage", "verdict"], rows,
+            "The filters' covariances are conservative (the KF's and the manufacturer's approximation by ~2.8x in "
+            "sigma); the smoother's path and parameters lie inside their bands; the one-shot calibration is "
+            "optimistic by 2 % in sigma (ANEES 53.3 for 51 components, band upper edge 53.0).")
+    return out
+
+
 def run_demo(out: str | os.PathLike, datasets: str | os.PathLike = DATASETS) -> tuple[Path, dict]:
     """Process the shipped datasets and write ``report.html`` into ``out``: its path and each section's numbers."""
     datasets, out = Path(datasets), Path(out)
@@ -413,6 +447,7 @@ def run_demo(out: str | os.PathLike, datasets: str | os.PathLike = DATASETS) -> 
     from .report.zhuang import zhuang_demo_section
 
     numbers["zhuang"] = zhuang_demo_section(report)
+    numbers["montecarlo"] = montecarlo_section(report)
     path = out / "report.html"
     stage(f"writing {path}")
     report.write(path)

@@ -116,3 +116,16 @@ def test_demo_zhuang_figures_7_and_8(demo):
     zhuang = numbers["zhuang"]
     assert min(zhuang["one_shot_mean_ratio"]) > 1.5
     assert all(zhuang["two-stage/distance"]["in_paper_band"])
+
+
+def test_demo_montecarlo_summary(demo):
+    """Issue [8/8]: the kept 100-run campaigns (docs/montecarlo) in the demo report: the smoother consistent."""
+    _, numbers = demo
+    campaigns = numbers["montecarlo"]
+    for scenario in ("cube", "twotrackers"):
+        assert campaigns[(scenario, "smooth", "path")]["verdict"] == "consistent"
+        assert campaigns[(scenario, "smooth", "parameters")]["verdict"] == "consistent"
+        assert campaigns[(scenario, "smooth", "path")]["runs"] >= 100
+    assert campaigns[("cube", "filter:kf", "path")]["verdict"] == "conservative"
+    calibration = campaigns[("multibeam", "calibrate:one-shot", "parameters")]
+    assert calibration["runs"] >= 100 and calibration["sigma_factor"] < 1.05  # measured 1.022 (ANEES 53.3, d = 51)

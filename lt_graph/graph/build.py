@@ -313,6 +313,32 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
                       np.array(reading_rows, int), np.array(motion_indices, int), np.array(priors, int))
 
 
+def with_modes(model: ModelGraph, interval_modes: Sequence[str], motion: MotionSettings) -> ModelGraph:
+    """The same graph with its motion factors for new interval modes (the reading factors and priors reused).
+
+    Building the reading factors again is most of :func:`build`'s time (11 s at 100,000 readings); a mode
+    re-estimation changes only the motion factors.  Factor indices stay as they were.
+    """
+    modes = list(interval_modes)
+    if len(modes) != len(model.epoch_keys) - 1:
+        raise ValueError("one mode per interval")
+    replaced = dict(zip(model.motion_factors.tolist(), range(len(modes))))
+    marked = modes_with_switches(modes)
+    times, keys = model.epoch_times, model.epoch_keys
+    graph = gtsam.NonlinearFactorGraph()
+    for i in range(model.graph.size()):
+        k = replaced.get(i)
+        if k is None:
+            graph.add(model.graph.at(i))
+        else:
+            graph.add(interval_factor(marked[k], keys[k], keys[k + 1], times[k + 1] - times[k], motion.psd,
+                                      turn_rate_psd=motion.turn_rate_psd, sigma_idle=motion.sigma_idle,
+                                      sigma_switch=motion.sigma_switch, sigma_turn_switch=motion.sigma_turn_switch))
+    return ModelGraph(graph, model.initial, model.epoch_times, model.epoch_keys, modes, model.point_keys,
+                      model.unknowns, model.reading_factors, model.reading_rows, model.motion_factors,
+                      model.prior_factors)
+
+
 def _gimbal_factor(tracker, setup, target_key, model, r, h, v, robust, robust_k, angles=True):
     offset_key = setup["offset_key"]
     if not angles:

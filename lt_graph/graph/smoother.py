@@ -56,7 +56,7 @@ from ..io.scene import Scene
 from ..models.motion import MODELS, turn_rate_from_kinematics
 from ..models.readings import TrackerPose, local_points
 from ..progress import stage
-from .build import MotionSettings, ModelGraph, build, epochs_of
+from .build import MotionSettings, ModelGraph, build, epochs_of, with_modes
 from .determinacy import apply_observability
 from .model_observability import observability_of
 from .observability import Observability
@@ -347,8 +347,7 @@ def _smooth(log: Log, scene: Scene, options: SmootherOptions) -> SmootherResult:
             modes = viterbi_modes(costs, scene.motion.transition_matrix, scene.motion.models)
             if options.gap_epoch_s is not None:
                 modes = gap_modes(modes, observed_epochs(log, options.gap_epoch_s)[1], scene.motion.models)
-            model = build(log, scene, _states_of(model, values), modes, motion, points, options.robust,
-                          options.robust_k, gap_epoch_s=options.gap_epoch_s)
+            model = with_modes(model, modes, motion)
             warm = _warm_start(model, values)
             result = _solve(model, warm, options)
             solves.append(result)
