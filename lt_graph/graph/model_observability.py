@@ -31,7 +31,7 @@ from .build import ModelGraph, Unknown, scene_pose
 from .naming import rpy_jacobian
 from .observability import Observability, analyse
 
-__all__ = ["measurement_graph", "observability_of", "named_columns", "GAUGE_NAMES"]
+__all__ = ["measurement_graph", "observability_of", "named_columns", "rigid_motion", "GAUGE_NAMES"]
 
 AXES = "xyz"
 GAUGE_NAMES = tuple(f"rotation of the whole set-up about the reference tracker's {a} axis" for a in AXES) + \
@@ -101,20 +101,21 @@ def _named_map(unknown: Unknown, values: gtsam.Values, scene: Scene) -> tuple[li
 
 def named_columns(model: ModelGraph, values: gtsam.Values, scene: Scene) -> dict[int, tuple[list[str], np.ndarray]]:
     """Per unknown key: the estimated components' names and the map from its tangent to them (m, dim)."""
+    return {key: (names, to_named) for key, (names, to_named, _) in _named_maps(model, values, scene).items()}
+
+
+def _named_maps(model: ModelGraph, values: gtsam.Values, scene: Scene) -> dict[int, tuple[list[str], np.ndarray,
+                                                                                           np.ndarray]]:
+    """Per unknown key: the estimated components' names, tangent-to-named (m, dim) and named-to-tangent (dim, m)
+    maps (the fixed components held)."""
     out = {}
     for unknown in model.unknowns:
         names, full, kept = _named_map(unknown, values, scene)
-        out[unknown.key] = ([names[i] for i in kept], full[kept])
+        out[unknown.key] = ([names[i] for i in kept], full[kept], np.linalg.inv(full)[:, kept])
     return out
 
 
-def _from_named(unknown: Unknown, values: gtsam.Values, scene: Scene) -> np.ndarray:
-    """(dim, m): the tangent of a change of the estimated named components (the fixed ones held)."""
-    _, full, kept = _named_map(unknown, values, scene)
-    return np.linalg.inv(full)[:, kept]
-
-
-def _rigid_motion(values: gtsam.Values, model: ModelGraph, motion: gtsam.Pose3) -> gtsam.Values:
+def rigid_motion(model: ModelGraph, values: gtsam.Values, motion: gtsam.Pose3) -> gtsam.Values:
     """Every unknown that lives in the world frame moved by ``motion`` (points, states, poses, planes)."""
     moved = gtsam.Values(values)
     rotation, translation = motion.rotation().matrix(), np.asarray(motion.translation(), float)
@@ -155,7 +156,7 @@ def observability_of(model: ModelGraph, values: gtsam.Values, scene: Scene) -> O
     graph = measurement_graph(model)
     keys, slices, n_columns = _column_layout(graph, values)
     jacobian = _sparse_jacobian(graph, values, n_columns)
-    named = named_columns(model, values, scene)
+    named = _named_maps(model, values, scene)
     parameter_keys = set(named)
 
     parameter_blocks, names = [], []
@@ -165,7 +166,7 @@ def observability_of(model: ModelGraph, values: gtsam.Values, scene: Scene) -> O
             continue
         if unknown.key in slices:
             tangent = jacobian[:, slices[unknown.key]]
-            parameter_blocks.append(sp.csc_matrix(tangent @ _from_named(unknown, values, scene)))
+            parameter_blocks.append(sp.csc_matrix(tangent @ named[unknown.key][2]))
         else:  # touched by no measurement
             parameter_blocks.append(sp.csc_matrix((jacobian.shape[0], len(component_names))))
         names += component_names
@@ -179,15 +180,15 @@ def observability_of(model: ModelGraph, values: gtsam.Values, scene: Scene) -> O
 
 
 def _gauge_directions(model: ModelGraph, values: gtsam.Values, scene: Scene,
-                      named: dict[int, tuple[list[str], np.ndarray]]) -> list[tuple[str, np.ndarray]]:
+                      named: dict[int, tuple[list[str], np.ndarray, np.ndarray]]) -> list[tuple[str, np.ndarray]]:
     """Each rigid motion's direction over the named parameter components (unscaled)."""
     out = []
     for name, motion in zip(GAUGE_NAMES, _gauge_motions(scene)):
-        moved = _rigid_motion(values, model, motion)
+        moved = rigid_motion(model, values, motion)
         delta = values.localCoordinates(moved)
         parts = []
         for unknown in model.unknowns:
-            component_names, to_named = named[unknown.key]
+            component_names, to_named, _ = named[unknown.key]
             if component_names:
                 parts.append(to_named @ np.asarray(delta.at(unknown.key), float) / _STEP)
         out.append((name, np.concatenate(parts) if parts else np.zeros(0)))

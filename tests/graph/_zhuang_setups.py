@@ -18,7 +18,6 @@ from collections.abc import Sequence
 import gtsam
 import numpy as np
 
-from factors.distance_sphere import distance_sphere_factor
 from lt_graph.graph import keys as K
 from lt_graph.graph.build import ModelGraph, build
 from lt_graph.graph.model_observability import (
@@ -126,45 +125,15 @@ def static_log(scene: Scene, points: np.ndarray, plane_index: np.ndarray | None,
 
 
 def build_at_truth(scene: Scene, points: np.ndarray, plane_index: np.ndarray | None, *,
-                   angles: bool = False) -> tuple[ModelGraph, Log]:
-    """The static graph of :func:`static_log`'s readings with the true points as the points' values."""
-    log = static_log(scene, points, plane_index, angles=angles)
-    model = build(log, scene, None, None, None, {j: points[j] for j in range(len(points))})
-    return model, log
+                   angles: bool = False, fit_angles: bool = True) -> tuple[ModelGraph, Log]:
+    """The static graph of :func:`static_log`'s readings with the true points as the points' values.
 
-
-def _pose_argument(scene: Scene, i: int):
-    """What :func:`lt_graph.graph.build.build` passes for tracker i's pose: its key, or the fixed Pose3."""
-    tracker = scene.trackers[i]
-    if tracker.reference or (tracker.position_sigma_m is None and tracker.rotation_sigma_rad is None):
-        return gtsam.Pose3(gtsam.Rot3(rotation_from_rpy(*tracker.rotation_rpy_rad)),
-                           np.asarray(tracker.position_m, float))
-    return K.pose(i)
-
-
-def with_distance_spheres(model: ModelGraph, log: Log, scene: Scene) -> ModelGraph:
-    """Zhuang eq. (21): every gimbal-mirror reading replaced by its distance sphere at the *measured* joint angles.
-
-    The log must carry the joint angles; the interferometer reading is the only measurement
-    (the angles place the incidence point c_k(theta), eq. 14, as Zhuang's "distance only"
-    calibration does).  Factor indices are kept, so the model's prior indices stay valid.
+    ``fit_angles=False``: Zhuang eq. (21), the interferometer reading the only measurement of a
+    gimbal-mirror tracker, its *measured* joint angles placing the incidence point (``build(angles=False)``).
     """
-    replacement = {}
-    for index, row in zip(model.reading_factors.tolist(), model.reading_rows.tolist()):
-        i = scene.tracker_ids.index(log.tracker_ids[log.tracker[row]])
-        tracker = scene.trackers[i]
-        offset_key = K.offset(i) if tracker.range_offset_sigma_m is not None else None
-        mirror_key = K.mirror(i) if tracker.alignment_sigma else None
-        replacement[index] = distance_sphere_factor(
-            _pose_argument(scene, i), model.point_keys[int(log.point[row])], float(log.range_m[row]),
-            float(log.azimuth_rad[row]), float(log.zenith_rad[row]), sigma_m=tracker.sigma_range_m,
-            offset_key=offset_key, beam_length_offset_m=tracker.range_offset_m, mirror_key=mirror_key,
-            mirror_params=None if mirror_key else gimbal_mirror.params_from_dict(tracker.alignment))
-    graph = gtsam.NonlinearFactorGraph()
-    for index in range(model.graph.size()):
-        graph.add(replacement.get(index, model.graph.at(index)))
-    model.graph = graph
-    return model
+    log = static_log(scene, points, plane_index, angles=angles)
+    model = build(log, scene, None, None, None, {j: points[j] for j in range(len(points))}, angles=fit_angles)
+    return model, log
 
 
 def max_whitened_error(model: ModelGraph, values: gtsam.Values | None = None) -> float:
@@ -182,22 +151,6 @@ def numerical_rank(result: Observability, floor: float = NOISE_FLOOR) -> int:
     """The rank with singular values below ``floor`` of the largest counted as zero (the Schur noise floor)."""
     s = result.singular_values
     return int(np.sum(s > floor * s[0])) if len(s) else 0
-
-
-def rigid_motion(model: ModelGraph, values: gtsam.Values, motion: gtsam.Pose3) -> gtsam.Values:
-    """Every estimated pose, plane and point moved by ``motion`` (world frame); fixed trackers and planes stay."""
-    moved = gtsam.Values(values)
-    rotation, translation = motion.rotation().matrix(), np.asarray(motion.translation(), float)
-    for unknown in model.unknowns:
-        if unknown.kind == "pose":
-            moved.update(unknown.key, motion.compose(values.atPose3(unknown.key)))
-        elif unknown.kind == "plane":
-            coefficients = np.asarray(values.atOrientedPlane3(unknown.key).planeCoefficients(), float)
-            normal = rotation @ coefficients[:3]
-            moved.update(unknown.key, gtsam.OrientedPlane3(*normal, coefficients[3] - normal @ translation))
-    for key in model.point_keys.values():
-        moved.update(key, rotation @ values.atPoint3(key) + translation)
-    return moved
 
 
 def scaled_direction(result: Observability, direction: dict[str, float]) -> np.ndarray:

@@ -20,10 +20,9 @@ Two facts about the numbers, measured here and used throughout:
   until ``analyse`` took the SVD of the reduced Jacobian instead of the Schur complement's eigenvalues).
 * "distance only" for a gimbal-mirror tracker means Zhuang's eq. (21): the interferometer
   reading is the measurement and the *measured* joint angles place the incidence point
-  c_k(theta) (eq. 14).  A log row with empty angle cells does not give that (the graph uses
-  theta = 0, see ``test_gimbal_rows_without_angles_are_consistent_at_the_truth``), so the
-  Theorem 2 tests build the log with the angles and swap each reading factor for its
-  distance sphere (``with_distance_spheres``).
+  c_k(theta) (eq. 14).  A log row with empty angle cells cannot give that (it is an input
+  error, ``test_gimbal_rows_without_angles_are_refused``), so the Theorem 2 tests build the
+  log with the angles and the graph with distance spheres only (``build(angles=False)``).
 """
 
 from __future__ import annotations
@@ -39,7 +38,7 @@ import pytest
 
 from lt_graph.errors import InputError
 from lt_graph.graph.build import build
-from lt_graph.graph.model_observability import GAUGE_NAMES, observability_of
+from lt_graph.graph.model_observability import GAUGE_NAMES, observability_of, rigid_motion
 from lt_graph.graph.smoother import initial_points
 from lt_graph.io.inputs import read_inputs
 from lt_graph.io.parameters import read_parameters
@@ -80,8 +79,7 @@ def _case(name: str):
     elif name.startswith("theorem2-"):
         alignment = {"zero": ZERO_OFFSET, "table2": gimbal_mirror.TABLE2, "eq40": EQ40_OFFSET}[name.split("-")[1]]
         scene = Z.gimbal_scene(alignment)
-        model, log = Z.build_at_truth(scene, points, index, angles=True)
-        model = Z.with_distance_spheres(model, log, scene)
+        model, _ = Z.build_at_truth(scene, points, index, angles=True, fit_angles=False)
         return model, scene, Z.analyse_at_truth(model, scene)
     elif name == "theorem4-three-planes":
         scene = Z.spherical_scene(relative=True)
@@ -285,7 +283,7 @@ def test_theorem4_a_single_plane_cannot_calibrate(plane, expected_rank):
     assert result.rank >= expected_rank
     normal = {p: n for p, n, _ in Z.TABLE1_PLANES}[plane]
     turn = gtsam.Pose3(gtsam.Rot3.Rodrigues(0.05 * normal), np.zeros(3))
-    assert Z.max_whitened_error(model, Z.rigid_motion(model, model.initial, turn)) < TRUTH_TOLERANCE
+    assert Z.max_whitened_error(model, rigid_motion(model, model.initial, turn)) < TRUTH_TOLERANCE
     if plane == "P2":
         omega = normal
         predicted = {f"T{k}.position_m[{i}]": v for k, t in ((2, Z.TABLE3_POSES[1][1]), (3, Z.TABLE3_POSES[2][1]))
@@ -314,9 +312,9 @@ def test_free_planes_leave_a_rotation_about_the_reference_tracker():
     assert np.all(s[15:] < Z.NOISE_FLOOR) and s[14] > 5e-5
     for axis in np.eye(3):
         turn = gtsam.Pose3(gtsam.Rot3.Rodrigues(0.05 * axis), np.zeros(3))
-        assert Z.max_whitened_error(model, Z.rigid_motion(model, model.initial, turn)) < TRUTH_TOLERANCE
+        assert Z.max_whitened_error(model, rigid_motion(model, model.initial, turn)) < TRUTH_TOLERANCE
     shift = gtsam.Pose3(gtsam.Rot3(), np.array([1e-3, 0.0, 0.0]))  # a translation is not a gauge: T1 reads ranges
-    assert Z.max_whitened_error(model, Z.rigid_motion(model, model.initial, shift)) > 1.0
+    assert Z.max_whitened_error(model, rigid_motion(model, model.initial, shift)) > 1.0
     assert _support(result) <= set(POSITIONS) | set(NORMALS)
 
 
