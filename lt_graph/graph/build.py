@@ -265,10 +265,9 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
     for row in range(len(log)):
         tracker, setup = trackers[tracker_of[row]], setups[tracker_of[row]]
         if point_of[row] >= 0:
-            target_key, model, latency_key, latency = point_keys[point_of[row]], None, None, 0.0
+            target_key, model = point_keys[point_of[row]], None
         else:
             target_key, model = epoch_keys[epoch_of[row]], STATE_MODEL
-            latency_key, latency = setup["latency_key"], setup["latency"]
         r, h, v = ranges[row], azimuths[row], zeniths[row]
         if tracker.model == "gimbal-mirror":
             if math.isnan(h) or math.isnan(v):  # eq. (21): the joint angles place the beam on the mirror
@@ -276,23 +275,7 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
                                  "need both joint angles (they place the beam on the mirror, Zhuang eq. 21); use "
                                  "--measurements distance to leave them out of the fit",
                                  int(log.line[row]) if log.line is not None else None)
-            factor = _gimbal_factor(tracker, setup, target_key, model, r, h, v, robust, robust_k, angles)
-        else:
-            if not angles:
-                h = v = math.nan
-            sigmas = tracker.measurement_sigmas
-            present = [not math.isnan(c) for c in (r, h, v)]
-            noise = None
-            if robust is not None:
-                noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(sigmas[np.asarray(present)]), robust, robust_k)
-            factor = spherical_factor(
-                setup["pose"], target_key, range_m=r, azimuth_rad=h, zenith_rad=v,
-                sigmas=None if noise is not None else sigmas, noise=noise, state_model=model,
-                latency_key=latency_key if model else None, latency_s=latency if model else 0.0,
-                range_offset_key=setup["offset_key"] if present[0] else None,
-                range_offset_m=setup["offset"] if tracker.range_kind == "relative" else 0.0,
-                alignment_key=setup["alignment_key"], alignment=None if setup["alignment_key"] else setup["alignment"],
-                face=face_of[row])
+        factor = reading_factor(tracker, setup, target_key, model, r, h, v, face_of[row], robust, robust_k, angles)
         reading_indices.append(graph.size())
         reading_rows.append(row)
         graph.add(factor)
@@ -311,6 +294,33 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
 
     return ModelGraph(graph, values, times, epoch_keys, modes, point_keys, unknowns, np.array(reading_indices, int),
                       np.array(reading_rows, int), np.array(motion_indices, int), np.array(priors, int))
+
+
+def reading_factor(tracker: TrackerSpec, setup: dict, target_key: int, state_model: str | None, r: float, h: float,
+                   v: float, face: int, robust: str | None = None, robust_k: float | None = None, angles: bool = True,
+                   noise: gtsam.noiseModel.Base | None = None):
+    """The factor of one reading row on a state (``state_model``) or a static point (None).
+
+    ``setup``: the tracker's keys or fixed values as :func:`build` lays them out (pose, latency, offset,
+    alignment, mirror).  ``noise``: the spherical reading's noise model when the caller keeps one per
+    pattern of present components (the replay does); by default made from the tracker's sigmas.
+    """
+    if tracker.model == "gimbal-mirror":
+        return _gimbal_factor(tracker, setup, target_key, state_model, r, h, v, robust, robust_k, angles)
+    if not angles:
+        h = v = math.nan
+    present = [not math.isnan(c) for c in (r, h, v)]
+    if noise is None and robust is not None:
+        noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(tracker.measurement_sigmas[np.asarray(present)]), robust,
+                        robust_k)
+    return spherical_factor(
+        setup["pose"], target_key, range_m=r, azimuth_rad=h, zenith_rad=v,
+        sigmas=None if noise is not None else tracker.measurement_sigmas, noise=noise, state_model=state_model,
+        latency_key=setup["latency_key"] if state_model else None, latency_s=setup["latency"] if state_model else 0.0,
+        range_offset_key=setup["offset_key"] if present[0] else None,
+        range_offset_m=setup["offset"] if tracker.range_kind == "relative" else 0.0,
+        alignment_key=setup["alignment_key"], alignment=None if setup["alignment_key"] else setup["alignment"],
+        face=face)
 
 
 def with_modes(model: ModelGraph, interval_modes: Sequence[str], motion: MotionSettings) -> ModelGraph:

@@ -33,7 +33,6 @@ import numpy as np
 from factors.motion import motion_factor, process_noise_model
 from factors.noise import diagonal
 from factors.plane import plane_prior_factor, point_on_plane_factor
-from factors.spherical import spherical_factor
 from factors.switching import interval_factor
 
 from ..errors import InputError, did_you_mean
@@ -45,9 +44,9 @@ from ..graph.build import (
     MotionSettings,
     Unknown,
     _default_first_sigmas,
-    _gimbal_factor,
     _robust,
     build,
+    reading_factor,
     scene_pose,
 )
 from ..graph.naming import blocks, rpy_jacobian
@@ -202,16 +201,11 @@ class ReplayModel:
         """The factor of one row, as ``build`` makes it."""
         tracker, setup = self.scene.trackers[tracker_index], self._setups[tracker_index]
         model = STATE_MODEL if is_state else None
-        if tracker.model == "gimbal-mirror":
-            return _gimbal_factor(tracker, setup.as_dict(), target_key, model, r, h, v, self.robust, self.robust_k)
-        present = (not math.isnan(r), not math.isnan(h), not math.isnan(v))
-        return spherical_factor(
-            setup.pose, target_key, range_m=r, azimuth_rad=h, zenith_rad=v, noise=self._noise(tracker_index, present),
-            state_model=model, latency_key=setup.latency_key if model else None,
-            latency_s=setup.latency if model else 0.0, range_offset_key=setup.offset_key if present[0] else None,
-            range_offset_m=setup.offset if tracker.range_kind == "relative" else 0.0,
-            alignment_key=setup.alignment_key, alignment=None if setup.alignment_key else setup.alignment,
-            face=face)
+        noise = None
+        if tracker.model != "gimbal-mirror":
+            noise = self._noise(tracker_index, (not math.isnan(r), not math.isnan(h), not math.isnan(v)))
+        return reading_factor(tracker, setup.as_dict(), target_key, model, r, h, v, face, self.robust, self.robust_k,
+                              noise=noise)
 
     def _noise(self, tracker_index: int, present: tuple[bool, bool, bool]):
         """``build``'s reading noise (diagonal of the present components' sigmas, robust if asked), made once per
