@@ -29,7 +29,7 @@ from filterpy.kalman import KalmanFilter
 
 from lt_graph.demo import DATASETS, load_dataset
 from lt_graph.imm import FilterOptions, IMMEstimator, IMMSettings, ModelFilter, readings_of
-from lt_graph.imm.run import _initialize, run_readings
+from lt_graph.imm.run import initialize_estimator, run_readings
 from lt_graph.models.motion import MODELS
 
 from .harness import print_table
@@ -40,7 +40,7 @@ FILTERS = [ModelFilter("cv", 1e-4), ModelFilter("ca", 10.0), ModelFilter("ct", 1
 
 def stepwise(readings, points, steps: int, settings: IMMSettings) -> float:
     imm = IMMEstimator(FILTERS, TRANSITION, settings=settings)
-    _initialize(imm, readings, points, 0, "imm", FilterOptions())
+    initialize_estimator(imm, readings, points, 0, "imm", FilterOptions())
     z, tracker, t = readings.z, readings.trackers[0], readings.time_s
     start = time.perf_counter()
     for k in range(1, steps):

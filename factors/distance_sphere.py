@@ -32,7 +32,7 @@ from lt_graph.models import gimbal_mirror
 from .noise import as_noise_model, scalar_noise
 from .target import TargetReader
 
-__all__ = ["distance_sphere_factor", "gimbal_reading_factor"]
+__all__ = ["distance_sphere_factor", "gimbal_reading_factor", "gimbal_reading_noise"]
 
 
 def _keys(pose_key, target_key, offset_key, mirror_key):
@@ -116,6 +116,23 @@ def distance_sphere_factor(pose_key: int, target_key: int, interferometer_m: flo
     return gtsam.CustomFactor(noise, keys, error)
 
 
+def _mirror_or_ideal(mirror_params) -> np.ndarray:
+    if mirror_params is None:
+        return gimbal_mirror.params_from_dict(gimbal_mirror.IDEAL)
+    return np.asarray(mirror_params, float).reshape(gimbal_mirror.N_PARAMS)
+
+
+def gimbal_reading_noise(interferometer_m: float, theta1_rad: float, theta2_rad: float, sigmas, mirror_params=None,
+                         beam_length_offset_m: float = 0.0) -> gtsam.noiseModel.Base:
+    """The 3-D Gaussian noise of :func:`gimbal_reading_factor`'s residual: the reading's sigmas
+    (s_lm [m], s_theta1, s_theta2 [rad]) carried to the tracker-frame point, ``J diag(s^2) J^T`` with
+    ``J = dP/d(l_m, theta1, theta2)`` of eq. (10), (14) at ``mirror_params`` (None: the ideal mirror)."""
+    j_read, _ = gimbal_mirror.target_jacobians(float(interferometer_m), float(theta1_rad), float(theta2_rad),
+                                               _mirror_or_ideal(mirror_params), float(beam_length_offset_m))
+    s = np.asarray(sigmas, float).reshape(3)
+    return as_noise_model(j_read @ np.diag(s * s) @ j_read.T, 3)
+
+
 def gimbal_reading_factor(pose_key: int, target_key: int, interferometer_m: float, theta1_rad: float,
                           theta2_rad: float, *, sigmas=None, noise=None, offset_key: int | None = None,
                           beam_length_offset_m: float = 0.0, mirror_key: int | None = None, mirror_params=None,
@@ -129,14 +146,11 @@ def gimbal_reading_factor(pose_key: int, target_key: int, interferometer_m: floa
     l_m = float(interferometer_m)
     t1, t2 = float(theta1_rad), float(theta2_rad)
     l_r0 = float(beam_length_offset_m)
-    rho0 = gimbal_mirror.params_from_dict(gimbal_mirror.IDEAL) if mirror_params is None \
-        else np.asarray(mirror_params, float).reshape(gimbal_mirror.N_PARAMS)
+    rho0 = _mirror_or_ideal(mirror_params)
     if noise is None:
         if sigmas is None:
             raise ValueError("pass sigmas or noise")
-        j_read, _ = gimbal_mirror.target_jacobians(l_m, t1, t2, rho0, l_r0)
-        s = np.asarray(sigmas, float).reshape(3)
-        noise = as_noise_model(j_read @ np.diag(s * s) @ j_read.T, 3)
+        noise = gimbal_reading_noise(l_m, t1, t2, sigmas, rho0, l_r0)
     else:
         noise = as_noise_model(noise, 3)
     keys, i_offset, i_mirror, read_pose, i_pose, i_target, read_target, is_state = _layout(

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from factors.distance_sphere import distance_sphere_factor, gimbal_reading_factor
+from factors.distance_sphere import distance_sphere_factor, gimbal_reading_factor, gimbal_reading_noise
 from factors.plane import plane_from_scene, plane_prior_factor, point_on_plane_factor
 from factors.spherical import spherical_factor
 from factors.switching import DIMENSION, interval_factor, modes_with_switches
@@ -89,7 +89,7 @@ class ModelGraph:
         return [u.key for u in self.unknowns]
 
 
-def _robust(noise: gtsam.noiseModel.Base, robust: str | None, k: float | None):
+def robust_noise(noise: gtsam.noiseModel.Base, robust: str | None, k: float | None):
     if robust is None:
         return noise
     if robust == "huber":
@@ -237,7 +237,7 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
             raise ValueError("a kinematic log needs initial states and motion settings")
         for k, key in enumerate(epoch_keys):
             values.insert(key, np.asarray(initial_states[k], float))
-        sigma0 = initial_state_sigmas if initial_state_sigmas is not None else _default_first_sigmas()
+        sigma0 = initial_state_sigmas if initial_state_sigmas is not None else first_state_sigmas()
         add_prior(gtsam.PriorFactorVector(epoch_keys[0], np.asarray(initial_states[0], float),
                                           gtsam.noiseModel.Diagonal.Sigmas(sigma0)))
         if len(modes) != len(times) - 1:
@@ -311,8 +311,8 @@ def reading_factor(tracker: TrackerSpec, setup: dict, target_key: int, state_mod
         h = v = math.nan
     present = [not math.isnan(c) for c in (r, h, v)]
     if noise is None and robust is not None:
-        noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(tracker.measurement_sigmas[np.asarray(present)]), robust,
-                        robust_k)
+        sigmas = tracker.measurement_sigmas[np.asarray(present)]
+        noise = robust_noise(gtsam.noiseModel.Diagonal.Sigmas(sigmas), robust, robust_k)
     return spherical_factor(
         setup["pose"], target_key, range_m=r, azimuth_rad=h, zenith_rad=v,
         sigmas=None if noise is not None else tracker.measurement_sigmas, noise=noise, state_model=state_model,
@@ -353,18 +353,19 @@ def _gimbal_factor(tracker, setup, target_key, model, r, h, v, robust, robust_k,
     offset_key = setup["offset_key"]
     if not angles:
         noise = gtsam.noiseModel.Isotropic.Sigma(1, tracker.sigma_range_m)
-        return distance_sphere_factor(setup["pose"], target_key, r, h, v, noise=_robust(noise, robust, robust_k),
+        return distance_sphere_factor(setup["pose"], target_key, r, h, v, noise=robust_noise(noise, robust, robust_k),
                                       offset_key=offset_key, beam_length_offset_m=setup["offset"],
                                       mirror_key=setup["mirror_key"],
                                       mirror_params=None if setup["mirror_key"] else setup["mirror"],
                                       state_model=model)
-    sigmas = tracker.measurement_sigmas
-    return gimbal_reading_factor(setup["pose"], target_key, r, h, v, sigmas=sigmas, offset_key=offset_key,
+    noise = gimbal_reading_noise(r, h, v, tracker.measurement_sigmas, setup["mirror"], setup["offset"])
+    return gimbal_reading_factor(setup["pose"], target_key, r, h, v, noise=robust_noise(noise, robust, robust_k),
+                                 offset_key=offset_key,
                                  beam_length_offset_m=setup["offset"], mirror_key=setup["mirror_key"],
                                  mirror_params=setup["mirror"], state_model=model)
 
 
-def _default_first_sigmas() -> np.ndarray:
+def first_state_sigmas() -> np.ndarray:
     """Weak prior on the first state: 1 m position, 1 m/s velocity, 10 m/s^2 acceleration, 10 rad/s turn rate."""
     sigma = np.empty(DIMENSION)
     sigma[[0, 3, 6]] = 1.0

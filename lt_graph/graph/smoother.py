@@ -225,7 +225,7 @@ def _anchored_rows(log: Log, scene: Scene) -> Log:
     return log.select(rows) if rows.any() else log
 
 
-def _motion_settings(scene: Scene, options: SmootherOptions) -> MotionSettings | None:
+def motion_settings(scene: Scene, options: SmootherOptions) -> MotionSettings | None:
     if scene.motion is None:
         return None
     psd = dict(scene.motion.psd)
@@ -299,7 +299,7 @@ def whitened_residuals(model: ModelGraph, values: gtsam.Values, log: Log) -> np.
 def prepare(log: Log, scene: Scene, options: SmootherOptions, seconds: dict | None = None):
     """Initial values and the graph (before any solve): ``(model, motion settings, IMM path or None, points)``."""
     seconds = {} if seconds is None else seconds
-    motion = _motion_settings(scene, options)
+    motion = motion_settings(scene, options)
     filtered = None
     states = modes = None
     start = time.perf_counter()
@@ -412,4 +412,5 @@ def consistency(path: PathEstimate, truth_position: np.ndarray) -> np.ndarray:
 
 
 __all__ = ["SmootherOptions", "SmootherResult", "smooth", "STRATEGIES", "viterbi_modes", "mode_costs",
+           "motion_settings",
            "initial_states", "imm_modes", "consistency"]

@@ -42,7 +42,7 @@ from ..models.spherical import point_covariance
 from .imm import IMMEstimator, IMMSettings, ModelFilter, combine_into, predict_step, update_point_step, update_tracker_step
 from .measurement import PointMeasurement, Readings, readings_of, specification_covariance
 
-__all__ = ["METHODS", "FilterOptions", "run_filter", "run_readings"]
+__all__ = ["METHODS", "FilterOptions", "initialize_estimator", "run_filter", "run_readings", "run_trackers"]
 
 METHODS = ("imm", "rmimm", "kf", "approx")
 
@@ -172,7 +172,7 @@ def run_readings(readings: Readings, scene, method: str, options: FilterOptions)
     elif method == "imm":
         settings = _replace(settings, residual_mean=False)
     estimator = IMMEstimator(filters, transition, settings=settings)
-    _initialize(estimator, readings, points, start, method, options)
+    initialize_estimator(estimator, readings, points, start, method, options)
     return _loop(estimator, readings, points, complete, start, method, options)
 
 
@@ -181,8 +181,10 @@ def _replace(settings: IMMSettings, **changes) -> IMMSettings:
     return replace(settings, **changes)
 
 
-def _initialize(estimator: IMMEstimator, readings: Readings, points, start: int, method: str,
-                options: FilterOptions) -> None:
+def initialize_estimator(estimator: IMMEstimator, readings: Readings, points, start: int, method: str,
+                         options: FilterOptions) -> None:
+    """Start ``estimator`` at reading ``start``: its point, with the reading's covariance (eq. 3-5; the KF:
+    the tracker's specification) and the options' velocity, acceleration and turn-rate sigmas."""
     layout = estimator.layout
     nc = layout.dimension
     x = np.zeros(nc)
@@ -235,7 +237,7 @@ def _loop(estimator: IMMEstimator, readings: Readings, points, complete, start: 
                     previous = _run_points(state, config, index, first, stop, previous, time_s, kf_points,
                                            kf_complete, spec, *outputs)
                 else:
-                    previous = _run_trackers(state, config, index, first, stop, previous, time_s, tracker_of, z_all,
+                    previous = run_trackers(state, config, index, first, stop, previous, time_s, tracker_of, z_all,
                                              *stacked, *outputs)
                 if progress is not None:
                     progress.update(stop)
@@ -277,8 +279,8 @@ def _store(state, config, index, k, x, C, position, velocity, covariance, modes)
 
 
 @njit(cache=True)
-def _run_trackers(state, config, index, first, stop, previous, time_s, tracker_of, z, rotations, origins, variances,
-                  latencies, latency_sigmas, identities, position, velocity, covariance, modes):
+def run_trackers(state, config, index, first, stop, previous, time_s, tracker_of, z, rotations, origins, variances,
+                 latencies, latency_sigmas, identities, position, velocity, covariance, modes):
     """Rows ``first:stop`` of an imm / rmimm run (the loop of :func:`_loop`, compiled); returns the last stamp."""
     x = np.empty(6)
     C = np.empty((6, 6))

@@ -26,12 +26,12 @@ def read_inputs(log_path: str | os.PathLike, scene_path: str | os.PathLike) -> I
     """Read the scene, then the log with the scene's tracker and plane ids, and cross-check them."""
     scene = read_scene(scene_path)
     log = read_log(log_path, scene.tracker_ids, scene.plane_ids)
-    _check_points(log)
-    _check_kinematic(log, scene)
+    check_points(log)
+    check_kinematic(log, scene)
     return Inputs(log, scene)
 
 
-def _check_points(log: Log) -> None:
+def check_points(log: Log) -> None:
     """A static point lies on one plane only: every row of a point names the same plane."""
     static = np.flatnonzero(log.point >= 0)
     if not len(static):
@@ -55,7 +55,7 @@ def _check_points(log: Log) -> None:
         )
 
 
-def _check_kinematic(log: Log, scene: Scene) -> None:
+def check_kinematic(log: Log, scene: Scene) -> None:
     """Kinematic rows (no point id) need the scene's [motion] section for filtering and smoothing."""
     if scene.motion is None and log.kinematic.any():
         row = int(np.flatnonzero(log.kinematic)[0])

@@ -38,7 +38,7 @@ from ..graph.smoother import imm_modes, initial_states
 from ..imm import FilterOptions
 from ..imm.imm import IMMEstimator, ModelFilter
 from ..imm.measurement import readings_of
-from ..imm.run import _initialize, _run_trackers
+from ..imm.run import initialize_estimator, run_trackers
 from ..io.log import Log
 from ..io.path import PathEstimate
 from ..io.scene import Scene
@@ -117,7 +117,7 @@ class OnlineFront:
                 return  # rows before the first complete reading of a stretch are not filtered (run_readings)
             start = lo + int(found[0])
             self.estimator = _estimator(self.scene, self.options)
-            _initialize(self.estimator, readings, points, start, "imm", self.options)
+            initialize_estimator(self.estimator, readings, points, start, "imm", self.options)
             self._stacked = tuple(np.array([t.kernel_arguments[i] for t in readings.trackers]) for i in range(6))
             self._previous = float(readings.time_s[start])
             self._restarting = False
@@ -125,7 +125,7 @@ class OnlineFront:
         time_s = np.ascontiguousarray(readings.time_s[start:hi], float)
         out = self._rows.reserve(n)
         e = self.estimator
-        self._previous = _run_trackers(e.state(), e.config, e.position_velocity_index, 0, n, self._previous, time_s,
+        self._previous = run_trackers(e.state(), e.config, e.position_velocity_index, 0, n, self._previous, time_s,
                                        np.ascontiguousarray(readings.tracker[start:hi], np.int64),
                                        np.ascontiguousarray(readings.z[start:hi], float), *self._stacked, *out[1:])
         out[0][:] = time_s

@@ -43,8 +43,8 @@ from ..graph.build import (
     ModelGraph,
     MotionSettings,
     Unknown,
-    _default_first_sigmas,
-    _robust,
+    first_state_sigmas,
+    robust_noise,
     build,
     reading_factor,
     scene_pose,
@@ -147,7 +147,7 @@ class ReplayModel:
     def first_state_prior(key: int, state: np.ndarray):
         """``build``'s weak prior on the first state."""
         return gtsam.PriorFactorVector(key, np.asarray(state, float),
-                                       gtsam.noiseModel.Diagonal.Sigmas(_default_first_sigmas()))
+                                       gtsam.noiseModel.Diagonal.Sigmas(first_state_sigmas()))
 
     def interval(self, mode: str, key_k: int, key_next: int, dt: float):
         """The motion factor of one interval (module docstring: the same as ``interval_factor``)."""
@@ -217,7 +217,7 @@ class ReplayModel:
             if self.robust is None:
                 noise = diagonal(sigmas)  # what spherical_factor makes of sigmas= (reading_noise)
             else:
-                noise = _robust(gtsam.noiseModel.Diagonal.Sigmas(sigmas), self.robust, self.robust_k)
+                noise = robust_noise(gtsam.noiseModel.Diagonal.Sigmas(sigmas), self.robust, self.robust_k)
             self._noise_cache[cache_key] = noise
         return noise
 

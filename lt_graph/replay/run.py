@@ -50,7 +50,7 @@ from ..errors import InputError
 from ..graph import keys as K
 from ..graph.build import STATE_MODEL
 from ..graph.naming import named_parameters
-from ..graph.smoother import MODE_NAMES, SmootherOptions, _motion_settings
+from ..graph.smoother import MODE_NAMES, SmootherOptions, motion_settings
 from ..graph.stack import with_large_stack
 from ..imm import FilterOptions
 from ..io.log import Log, concatenate
@@ -123,7 +123,7 @@ def replay(log_path: str | os.PathLike, scene_path: str | os.PathLike, lag_s: fl
     scene = read_scene(scene_path)
     parameters = read_parameters(parameters_path) if parameters_path is not None else None
     surveyed = survey(log_path, scene)
-    model = ReplayModel(scene, _motion_settings(scene, options.smoother), parameters, str(parameters_path or ""),
+    model = ReplayModel(scene, motion_settings(scene, options.smoother), parameters, str(parameters_path or ""),
                         options.smoother.robust, options.smoother.robust_k)
     model.unknowns()  # input errors of the parameters file, before any output
     out = Path(out_dir)

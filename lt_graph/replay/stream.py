@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from ..io.inputs import _check_kinematic, _check_points
+from ..io.inputs import check_kinematic, check_points
 from ..io.log import Log, concatenate, iter_log
 from ..io.scene import Scene
 
@@ -56,9 +56,9 @@ def survey(path: str | os.PathLike, scene: Scene, block_rows: int = 32768) -> Su
     source = str(path)
     for block in iter_log(path, scene.tracker_ids, scene.plane_ids, block_rows):
         source = block.source
-        _check_points(block)
+        check_points(block)
         _check_planes_across_blocks(block, planes_of)
-        _check_kinematic(block, scene)
+        check_kinematic(block, scene)
         _check_gimbal_angles(block, scene)
         rows += len(block)
         first, last = min(first, float(block.time_s.min())), max(last, float(block.time_s.max()))
