@@ -204,6 +204,8 @@ def _montecarlo(args) -> None:
     options = {}
     if args.duration is not None:
         options["duration_scale"] = args.duration
+    if args.rate_scale is not None:
+        options["rate_scale"] = args.rate_scale
     if args.points_per_plane is not None:
         options["points_per_plane"] = args.points_per_plane
     try:
@@ -352,6 +354,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--first-seed", type=int, default=1000, help="seed of the first run (default 1000, away from the "
                    "shipped datasets' seed)")
     p.add_argument("--duration", type=float, metavar="FRACTION", help="cube, twotrackers: fraction of the path")
+    p.add_argument("--rate-scale", type=float, metavar="FRACTION",
+                   help="cube, twotrackers: the trackers' rates as a fraction of the scenario's (e.g. 0.25: 250 Hz)")
     p.add_argument("--points-per-plane", type=_positive_int, help="multibeam: points per plane")
     p.set_defaults(run=_montecarlo)
 

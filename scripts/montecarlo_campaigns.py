@@ -30,6 +30,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration-scale", type=float, default=0.15, help="cube (share of the full path)")
     parser.add_argument("--twotrackers-duration-scale", type=float, default=None,
                         help="twotrackers (default: --duration-scale)")
+    parser.add_argument("--rate-scale", type=float, default=1.0,
+                        help="cube, twotrackers: the trackers' rates as a share of the scenario's (0.25: 250 Hz)")
     parser.add_argument("--points-per-plane", type=int, default=30, help="multibeam")
     parser.add_argument("--procedures", default="one-shot", help="multibeam calibration, comma-separated")
     parser.add_argument("--scenarios", default="cube,twotrackers,multibeam")
@@ -38,8 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--load", default=None, help="re-render the report from a --save pickle, run nothing")
     args = parser.parse_args(argv)
 
-    options = {"cube": {"duration_scale": args.duration_scale},
-               "twotrackers": {"duration_scale": args.twotrackers_duration_scale or args.duration_scale},
+    options = {"cube": {"duration_scale": args.duration_scale, "rate_scale": args.rate_scale},
+               "twotrackers": {"duration_scale": args.twotrackers_duration_scale or args.duration_scale,
+                               "rate_scale": args.rate_scale},
                "multibeam": {"points_per_plane": args.points_per_plane,
                              "procedures": [p for p in args.procedures.split(",") if p]}}
     campaigns = []

@@ -60,13 +60,15 @@ class CampaignOptions:
     """What each run simulates and which methods it runs (a picklable value).
 
     ``duration_scale`` (cube, twotrackers): share of the full path simulated
-    (:func:`lt_graph.sim.cube.simulate`); ``points_per_plane`` (multibeam); ``filters``:
+    (:func:`lt_graph.sim.cube.simulate`); ``rate_scale``: the trackers' rates as a share of the scenario's
+    (whole paths in a campaign's time: 0.25 is the cube at 250 Hz); ``points_per_plane`` (multibeam); ``filters``:
     methods of :func:`lt_graph.imm.run_filter` (kinematic scenarios); ``smoother``: run
     :func:`~lt_graph.graph.smoother.smooth` with ``strategy``; ``procedures``: calibration
     procedures (multibeam); ``settle_s``: leading seconds of a filtered path left out.
     """
 
     duration_scale: float | None = None
+    rate_scale: float = 1.0
     points_per_plane: int | None = None
     filters: tuple[str, ...] = FILTERS
     smoother: bool = True
@@ -76,7 +78,7 @@ class CampaignOptions:
 
     def simulation_options(self, scenario: str) -> dict:
         if scenario in KINEMATIC:
-            return {"duration_scale": self.duration_scale}
+            return {"duration_scale": self.duration_scale, "rate_scale": self.rate_scale}
         return {} if self.points_per_plane is None else {"points_per_plane": self.points_per_plane}
 
     def to_json(self) -> dict:
@@ -106,6 +108,8 @@ def campaign_options(scenario: str, options: dict | CampaignOptions | None = Non
         scale = DEFAULT_DURATION_SCALE if result.duration_scale is None else float(result.duration_scale)
         if not 0.0 < scale <= 1.0:
             raise ValueError(f"duration_scale must be in (0, 1], got {scale}")
+        if not 0.0 < float(result.rate_scale) <= 1.0:
+            raise ValueError(f"rate_scale must be in (0, 1], got {result.rate_scale}")
         bad = [m for m in result.filters if m not in FILTERS]
         if bad:
             raise ValueError(f"unknown filter(s) {', '.join(bad)}: one of {', '.join(FILTERS)}")
@@ -119,6 +123,8 @@ def campaign_options(scenario: str, options: dict | CampaignOptions | None = Non
     else:
         if result.duration_scale is not None:
             raise ValueError("duration_scale applies to the kinematic scenarios (cube, twotrackers)")
+        if result.rate_scale != 1.0:
+            raise ValueError("rate_scale applies to the kinematic scenarios (cube, twotrackers)")
         if result.points_per_plane is not None and int(result.points_per_plane) < 1:
             raise ValueError("points_per_plane must be at least 1")
         bad = [p for p in result.procedures if p not in PROCEDURES]

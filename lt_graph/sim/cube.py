@@ -78,6 +78,12 @@ def semicircle(start: str, end: str, axis: int, side: int) -> Arc:
     return Arc(center, EDGE_M / 2, (a - center) / np.linalg.norm(a - center), w / np.linalg.norm(w))
 
 
+def scaled_rate(rate_hz: float, rate_scale: float) -> float:
+    if not (np.isfinite(rate_scale) and 0.0 < rate_scale <= 1.0):
+        raise ValueError(f"rate_scale must be in (0, 1], got {rate_scale!r}")
+    return float(rate_hz) * float(rate_scale)
+
+
 def cube_trajectory(speed: float = SPEED_M_S, acceleration: float = ACCELERATION_M_S2, laps: int = 1) -> Trajectory:
     """The run; with ``laps`` > 1 the path is repeated, an edge from its last corner back to the first between laps."""
     steps: list = [Dwell(corner(EDGE_WALK[0]), START_STOP_DWELL_S)]
@@ -110,12 +116,14 @@ def scene() -> Scene:
     return Scene((tracker,), (), motion)
 
 
-def simulate(seed: int = 0, duration_scale: float = 1.0, laps: int = 1) -> Simulation:
-    """Simulate the cube run with noise and latency drawn from ``seed`` (``laps`` times round, for long logs)."""
+def simulate(seed: int = 0, duration_scale: float = 1.0, laps: int = 1, rate_scale: float = 1.0) -> Simulation:
+    """Simulate the cube run with noise and latency drawn from ``seed`` (``laps`` times round, for long logs;
+    ``rate_scale``: the tracker's rate as a share of ``RATE_HZ``, for Monte Carlo campaigns over the whole path)."""
     rng = np.random.default_rng(seed)
     trajectory = cube_trajectory(laps=laps)
-    count = int(np.floor(trajectory.duration * duration_scale * RATE_HZ)) + 1
-    stamps = np.arange(count) / RATE_HZ
+    rate_hz = scaled_rate(RATE_HZ, rate_scale)
+    count = int(np.floor(trajectory.duration * duration_scale * rate_hz)) + 1
+    stamps = np.arange(count) / rate_hz
     latency = float(rng.normal(0.0, LATENCY_SIGMA_S))
     the_scene = scene()
     tracker = the_scene.trackers[0]  # the reference: its frame is the world frame
@@ -127,6 +135,6 @@ def simulate(seed: int = 0, duration_scale: float = 1.0, laps: int = 1) -> Simul
     parameters = ParameterSet((ParameterEstimate("T1.latency_s", latency),))
     notes = (
         f"cube edge {EDGE_M} m at {CUBE_ORIGIN_M.tolist()} m, {SPEED_M_S} m/s, {ACCELERATION_M_S2} m/s^2, "
-        f"{RATE_HZ:g} Hz, noise range {SIGMA_RANGE_M} m, angles {SIGMA_ANGLE_RAD} rad",
+        f"{rate_hz:g} Hz, noise range {SIGMA_RANGE_M} m, angles {SIGMA_ANGLE_RAD} rad",
     )
     return Simulation("cube", seed, log, the_scene, truth, parameters, notes)

@@ -45,8 +45,11 @@ PRIOR_POSITION_M = 5e-3
 PRIOR_ROTATION_DEG = 0.2
 
 
-def simulate(seed: int = 0, duration_scale: float = 1.0) -> Simulation:
+def simulate(seed: int = 0, duration_scale: float = 1.0, rate_scale: float = 1.0) -> Simulation:
+    """Simulate the two-tracker run (module docstring); ``rate_scale`` scales both trackers' rates (the truth
+    stays on the 1 kHz grid)."""
     rng = np.random.default_rng(seed)
+    rates = {"T1": cube.scaled_rate(cube.RATE_HZ, rate_scale), "T2": cube.scaled_rate(T2_RATE_HZ, rate_scale)}
     trajectory = cube.cube_trajectory()
     duration = trajectory.duration * duration_scale
     reference = cube.scene().trackers[0]
@@ -57,8 +60,8 @@ def simulate(seed: int = 0, duration_scale: float = 1.0) -> Simulation:
     )
     latency = {"T1": float(rng.normal(0.0, cube.LATENCY_SIGMA_S)),
                "T2": float(rng.normal(T2_LATENCY_S, T2_LATENCY_SPREAD_S))}
-    stamps = {"T1": np.arange(int(np.floor(duration * cube.RATE_HZ)) + 1) / cube.RATE_HZ,
-              "T2": T2_START_S + np.arange(int(np.floor((duration - T2_START_S) * T2_RATE_HZ)) + 1) / T2_RATE_HZ}
+    stamps = {"T1": np.arange(int(np.floor(duration * rates["T1"])) + 1) / rates["T1"],
+              "T2": T2_START_S + np.arange(int(np.floor((duration - T2_START_S) * rates["T2"])) + 1) / rates["T2"]}
     readings = {tracker.id: spherical_readings(trajectory, stamps[tracker.id], latency[tracker.id],
                                                TrackerPose.of(tracker), tracker.measurement_sigmas, rng)
                 for tracker in (reference, t2_true)}
@@ -77,7 +80,7 @@ def simulate(seed: int = 0, duration_scale: float = 1.0) -> Simulation:
     )
     base = cube.scene()
     scene = Scene((reference, guess), (), base.motion)
-    grid = stamps["T1"]
+    grid = np.arange(int(np.floor(duration * cube.RATE_HZ)) + 1) / cube.RATE_HZ
     position, velocity, _, mode = trajectory.sample(grid)
     truth = Truth(grid, position, velocity, mode)
     parameters = ParameterSet((
@@ -86,6 +89,6 @@ def simulate(seed: int = 0, duration_scale: float = 1.0) -> Simulation:
         ParameterEstimate("T2.rotation_rpy_deg", T2_RPY_DEG.copy()),
         ParameterEstimate("T2.latency_s", latency["T2"]),
     ))
-    notes = (f"T1 at the origin, {cube.RATE_HZ:g} Hz; T2 at {T2_POSITION_M.tolist()} m, {T2_RATE_HZ:g} Hz from "
+    notes = (f"T1 at the origin, {rates['T1']:g} Hz; T2 at {T2_POSITION_M.tolist()} m, {rates['T2']:g} Hz from "
              f"{T2_START_S} s; the cube path of 'simulate cube'",)
     return Simulation("twotrackers", seed, log, scene, truth, parameters, notes)

@@ -109,3 +109,13 @@ def test_run_and_write_is_the_command(tmp_path):
     result, paths = run_and_write("multibeam", 1, tmp_path, jobs=1, options=SMALL, progress=False)
     assert result.backend == "serial" and len(result.runs) == 1
     assert all(p.is_file() for p in paths)
+
+
+def test_rate_scale_is_a_kinematic_option():
+    from lt_graph.montecarlo.runs import campaign_options
+
+    assert campaign_options("cube", {"rate_scale": 0.1}).simulation_options("cube")["rate_scale"] == 0.1
+    with pytest.raises(ValueError, match="rate_scale"):
+        campaign_options("cube", {"rate_scale": 1.5})
+    with pytest.raises(ValueError, match="rate_scale"):
+        campaign_options("multibeam", {"rate_scale": 0.5})

@@ -94,3 +94,17 @@ def test_twotrackers_second_tracker_sees_the_path_with_its_pose_and_latency():
     assert along.mean() == pytest.approx(-np.mean(speed[cruising]) * latency, abs=2e-6)
     guess = sim.scene.tracker("T2")
     assert guess.position_sigma_m == twotrackers.PRIOR_POSITION_M and guess.latency_sigma_s == twotrackers.T2_LATENCY_PRIOR_S
+
+
+def test_rate_scale_thins_the_readings_over_the_whole_path():
+    full = simulate("cube", seed=2, duration_scale=0.1)
+    thin = simulate("cube", seed=2, duration_scale=1.0, rate_scale=0.1)
+    np.testing.assert_allclose(np.diff(thin.log.time_s), 0.01, atol=1e-12)  # 100 Hz
+    assert thin.log.time_s[-1] == pytest.approx(cube.cube_trajectory().duration, abs=0.01)
+    assert abs(len(thin.log) - len(full.log)) <= 2  # a tenth of the path at 1 kHz: as many readings
+    two = simulate("twotrackers", seed=2, duration_scale=1.0, rate_scale=0.1)
+    for index, rate in ((0, 100.0), (1, 80.0)):
+        np.testing.assert_allclose(np.diff(two.log.time_s[two.log.tracker == index]), 1.0 / rate, atol=1e-12)
+    np.testing.assert_allclose(np.diff(two.truth.time_s), 1e-3, atol=1e-12)  # the truth stays on the 1 kHz grid
+    with pytest.raises(ValueError, match="rate_scale"):
+        simulate("cube", seed=2, rate_scale=0.0)
