@@ -188,9 +188,10 @@ def _observability(args) -> None:
 
 
 def _replay(args) -> None:
-    from .replay import replay
+    from .replay import ReplayOptions, replay
 
-    summary = replay(args.log, args.scene, args.lag, args.out, args.parameters)
+    summary = replay(args.log, args.scene, args.lag, args.out, args.parameters,
+                     ReplayOptions(settle_max_s=args.warm_up_max))
     print(summary.path)
     if summary.parameters_path is not None:
         print(summary.parameters_path)
@@ -336,6 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("log")
     p.add_argument("--scene", required=True)
     p.add_argument("--lag", required=True, type=float, metavar="SECONDS", help="the window's length in log time")
+    p.add_argument("--warm-up-max", type=float, default=30.0, metavar="SECONDS",
+                   help="longest warm-up in log time: no epoch leaves the window before the tracker poses, alignment "
+                        "or planes estimated online are settled (default 30; 0: none)")
     p.add_argument("--out", required=True, help="output folder (created if missing)")
     p.add_argument("--parameters", help="parameters.json of an earlier smooth / calibrate run: the instruments' "
                    "values and covariances as priors")

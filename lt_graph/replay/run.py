@@ -22,6 +22,19 @@ static points and for unknown tracker poses, alignment, mirror parameters or pla
 (:func:`_ill_conditioned`), and from the first motion factor too stiff for Cholesky
 (:data:`STIFF_FOR_CHOLESKY`); :mod:`.smoother` also switches when Cholesky fails.
 
+Warm-up: factors leave the window linearised, and a marginalised factor keeps the Jacobians of
+its linearisation point for good (:meth:`.smoother.LagSmoother.rebuild` cannot relinearise it).
+For an unknown the readings are curved in (a rotation: a pose, alignment or mirror parameters, a
+plane; :data:`SETTLING_KINDS`) estimated online, factors marginalised before the data determine
+it would be linearised far from its final value: on ``datasets/twotrackers`` T2's rotation is
+not determined while the target stands (3 s), and factors marginalised then, 3e-3 rad from the
+truth, left T2's pose 2.3 - 4.8 sigma off its truth at the end (the batch smoother: 0.2 - 2.2).  So
+nothing leaves the window until every such unknown's marginal sigma is below
+:data:`.smoother.SETTLED_SIGMA` with no rebuild pending, or ``settle_max_s`` of log time have
+passed; then the window is relinearised at the current estimate and the due epochs leave.
+Measured there: settled at 6.6 s (window 11,900 epochs), T2's pose then equal to the batch
+smoother's to 0.01 sigma.  The lag holds from then on; ``path.csv``'s first rows come late.
+
 Interruption: SIGINT and SIGTERM set a flag that the loop checks after each batch (the work
 runs on a large-stack thread, as the batch smoother's, because the Bayes-tree recursions
 are as deep as the window is long); then the rows emitted so far are flushed and the file
@@ -70,6 +83,9 @@ __all__ = ["ReplayOptions", "ReplaySummary", "replay"]
 #: scale of the normal equations' largest entries).  Measured: the cube's intervals (1 ms; CV 1.1e7, CA 1.3e8)
 #: factorise; twotrackers' CV intervals of 0.12 ms (2.6e8) make ISAM2's Cholesky fail (indeterminate system)
 STIFF_FOR_CHOLESKY = 1.5e8
+#: unknowns in which the readings are curved (rotations): estimated online, they ask for a warm-up (module
+#: docstring) and for QR (:func:`_ill_conditioned`)
+SETTLING_KINDS = ("pose", "alignment", "mirror", "plane")
 _LAYOUT = MODELS[STATE_MODEL]
 _POSITION = np.asarray(_LAYOUT.position_index)
 _VELOCITY = np.asarray(_LAYOUT.velocity_index)
@@ -83,6 +99,7 @@ class ReplayOptions:
     period_s: float | None = None  # update period in log time (None: lag / 2.5, see window.update_period)
     settings: SmootherSettings = field(default_factory=SmootherSettings)
     rebuild_check_s: float = 1.0  # log time between checks of the unknowns' linearisation (smoother.rebuild)
+    settle_max_s: float = 30.0  # longest warm-up in log time (module docstring: "Warm-up")
     block_rows: int = 4096
     fsync_interval_s: float = 1.0
     progress: bool = True
@@ -102,6 +119,7 @@ class ReplaySummary:
     updates: int
     rebuilds: int  # relinearisations of the whole window (the unknowns moved; a switch to QR)
     interrupted: bool
+    settled_s: float | None = None  # log time at which the warm-up ended (None: no warm-up)
     parameters: ParameterSet | None = None
 
     @property
@@ -120,6 +138,8 @@ def replay(log_path: str | os.PathLike, scene_path: str | os.PathLike, lag_s: fl
     options = options or ReplayOptions()
     if not (isinstance(lag_s, (int, float)) and math.isfinite(lag_s) and lag_s >= 0.0):
         raise InputError("--lag", f"must be a number of seconds >= 0, got {lag_s!r}")
+    if not (math.isfinite(options.settle_max_s) and options.settle_max_s >= 0.0):
+        raise InputError("--warm-up-max", f"must be a number of seconds >= 0, got {options.settle_max_s!r}")
     scene = read_scene(scene_path)
     parameters = read_parameters(parameters_path) if parameters_path is not None else None
     surveyed = survey(log_path, scene)
@@ -167,7 +187,7 @@ def _ill_conditioned(model: ReplayModel) -> bool:
     common trigger; QR (which does not square the condition number) runs them.  Latencies and range offsets
     alone factorise (the cube).
     """
-    return any(u.kind in ("pose", "alignment", "mirror", "plane") for u in model.base.unknowns)
+    return any(u.kind in SETTLING_KINDS for u in model.base.unknowns)
 
 
 class _Run:
@@ -200,6 +220,10 @@ class _Run:
         self._start = time.perf_counter()
         self._next_progress = 0.0
         self._first_time = surveyed.first_time_s
+        #: warm-up (module docstring): nothing leaves the window until the curved unknowns are settled
+        self._settling = options.settle_max_s > 0.0 and self.front is not None and any(
+            u.kind in SETTLING_KINDS for u in model.base.unknowns)
+        self._settled_at: float | None = None
 
     # ------------------------------------------------------------------ the loop
 
@@ -263,7 +287,8 @@ class _Run:
         self.smoother.update(graph, values, [K.state(n) for n in numbers], persistent, relinearizable)
         self._latest = max(self._latest, float(batch.time_s[-1]))
         self._max_window = max(self._max_window, self.smoother.size)
-        self._emit(self.window.due())
+        if not self._settling:
+            self._emit(self.window.due())
         self._maybe_rebuild()
         self._progress()
 
@@ -370,8 +395,20 @@ class _Run:
         if latest < self._next_rebuild_check:
             return
         self._next_rebuild_check = latest + self.options.rebuild_check_s
-        if self.smoother.needs_rebuild():
+        if self._settling and latest - self._first_time >= self.options.settle_max_s:
+            self._end_warm_up(latest)  # the longest warm-up: some unknown is not determined yet
+        elif self.smoother.needs_rebuild():
             self.smoother.rebuild()
+        elif self._settling and not self.smoother.unsettled():
+            self._end_warm_up(latest)
+
+    def _end_warm_up(self, latest: float) -> None:
+        """The unknowns are settled (or the warm-up is over): relinearise the whole window at the current
+        estimate, then let the due epochs leave."""
+        self._settling = False
+        self._settled_at = latest
+        self.smoother.rebuild()
+        self._emit(self.window.due())
 
     # ------------------------------------------------------------------ reporting
 
@@ -392,7 +429,8 @@ class _Run:
         wall = now - self._start
         factor = done / wall if wall > 0 else 0.0
         print(f"\rlt-graph: replay: log {done:.1f} / {self.survey.duration_s:.1f} s, {factor:.2f}x real time, "
-              f"window {self.smoother.size} epochs   ", end="\n" if force else "", file=sys.stderr, flush=True)
+              f"window {self.smoother.size} epochs{' (warm-up)' if self._settling else ''}   ",
+              end="\n" if force else "", file=sys.stderr, flush=True)
 
     def _summary(self, interrupted: bool, parameters: ParameterSet | None) -> ReplaySummary:
         parameters_path = None
@@ -402,4 +440,4 @@ class _Run:
         done = max(0.0, self._latest - self._first_time)
         return ReplaySummary(self.writer.path, parameters_path, self.writer.rows, self._rows, done,
                              time.perf_counter() - self._start, self._max_window, self.smoother.updates,
-                             self.smoother.rebuilds, interrupted, parameters)
+                             self.smoother.rebuilds, interrupted, parameters=parameters, settled_s=self._settled_at)

@@ -64,7 +64,7 @@ from ..graph.build import STATE_MODEL
 from ..graph.marginals import JointCovariance
 from ..models.motion import MODELS
 
-__all__ = ["REBUILD_DELTA", "LagSmoother", "SmootherSettings"]
+__all__ = ["REBUILD_DELTA", "SETTLED_SIGMA", "LagSmoother", "SmootherSettings"]
 
 _POSITION = np.asarray(MODELS[STATE_MODEL].position_index)
 _POSITION_BLOCK = np.ix_(_POSITION, _POSITION)
@@ -77,6 +77,13 @@ _POSITION_BLOCK = np.ix_(_POSITION, _POSITION)
 #: (A pose's tangent holds its rotation in rad and its translation in m: either may trigger.)  Translations,
 #: offsets and latencies enter the readings (nearly) linearly: their limits are loose.
 REBUILD_DELTA = {"T": 3e-5, "a": 3e-5, "g": 3e-5, "n": 3e-5, "p": 1e-4, "l": 1e-3, "o": 1e-2}
+
+#: marginal sigma (largest tangent component, by symbol) below which a persistent variable counts as settled
+#: (:meth:`LagSmoother.settled`): a third of its rebuild threshold, so that once the replay starts to
+#: marginalise, every factor it marginalises is linearised within about ``REBUILD_DELTA`` of the final estimate.
+#: Only the kinds whose readings are curved in them (rotations: a pose, alignment or mirror parameters, a plane
+#: normal); translations, latencies and offsets enter (nearly) linearly.
+SETTLED_SIGMA = {symbol: REBUILD_DELTA[symbol] / 3.0 for symbol in ("T", "a", "g", "n")}
 
 
 @dataclass(frozen=True)
@@ -249,6 +256,16 @@ class LagSmoother:
             if limit is not None and delta.exists(key) and float(np.max(np.abs(delta.at(key)))) > limit:
                 return True
         return False
+
+    def unsettled(self) -> list[int]:
+        """The persistent variables of a kind in :data:`SETTLED_SIGMA` whose marginal sigma is above it (one
+        marginal query each: a walk of the Bayes tree from the root, ~17 us per window epoch)."""
+        out = []
+        for key in self.persistent:
+            limit = SETTLED_SIGMA.get(chr(gtsam.Symbol(key).chr()))
+            if limit is not None and float(np.max(np.diag(self.isam.marginalCovariance(key)))) > limit**2:
+                out.append(key)
+        return out
 
     def use_qr(self) -> None:
         """Factorise by QR from now on (a rebuild): Cholesky squares the condition number of the normal
