@@ -188,10 +188,12 @@ def _observability(args) -> None:
 
 
 def _replay(args) -> None:
+    from .graph.smoother import SmootherOptions
     from .replay import ReplayOptions, replay
 
+    smoother = SmootherOptions(progress=False, robust=args.robust, gap_epoch_s=args.gap_epochs)
     summary = replay(args.log, args.scene, args.lag, args.out, args.parameters,
-                     ReplayOptions(settle_max_s=args.warm_up_max))
+                     ReplayOptions(smoother=smoother, settle_max_s=args.warm_up_max))
     print(summary.path)
     if summary.parameters_path is not None:
         print(summary.parameters_path)
@@ -337,6 +339,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("log")
     p.add_argument("--scene", required=True)
     p.add_argument("--lag", required=True, type=float, metavar="SECONDS", help="the window's length in log time")
+    p.add_argument("--robust", choices=("huber", "cauchy"), help="robust loss on the reading factors (as smooth's)")
+    p.add_argument("--gap-epochs", type=_positive_float, metavar="SECONDS",
+                   help="epochs without readings at most SECONDS apart inside longer gaps (beam breaks), as smooth's")
     p.add_argument("--warm-up-max", type=float, default=30.0, metavar="SECONDS",
                    help="longest warm-up in log time: no epoch leaves the window before the tracker poses, alignment "
                         "or planes estimated online are settled (default 30; 0: none)")

@@ -34,7 +34,7 @@ import numpy as np
 
 from factors.switching import modes_with_switches
 
-from ..graph.smoother import imm_modes, initial_states
+from ..graph.smoother import bridge_gaps, gap_modes, imm_modes, initial_states
 from ..imm import FilterOptions
 from ..imm.imm import IMMEstimator, ModelFilter
 from ..imm.measurement import readings_of
@@ -81,6 +81,7 @@ class OnlineFront:
         self._names: tuple[str, ...] = tuple(scene.motion.models)
         self._rows = _Rows(len(self._names))
         self._context_times = np.empty(0)
+        self._context_seen = np.zeros(0, bool)
         self._last_mode: str | None = None
         self._restarting = False  # after a break: waiting for a complete reading
 
@@ -130,27 +131,38 @@ class OnlineFront:
                                        np.ascontiguousarray(readings.z[start:hi], float), *self._stacked, *out[1:])
         out[0][:] = time_s
 
-    def guesses(self, times: np.ndarray) -> tuple[np.ndarray, list[str], list[str | None]]:
+    def guesses(self, times: np.ndarray, observed: np.ndarray | None = None
+                ) -> tuple[np.ndarray, list[str], list[str | None]]:
         """Initial states (n, 10) of new epochs ``times``, the factor mode of the interval ending at each (with
         'switch' where a CA or CT stretch starts) and the IMM's mode of that interval; both None for the very
-        first epoch (no interval ends at it)."""
+        first epoch (no interval ends at it).  ``observed`` (n,): False for the epochs without readings in a beam
+        break; their states lie on the chord and the intervals touching them are CA, as the batch smoother's
+        (:func:`~lt_graph.graph.smoother.bridge_gaps`, :func:`~lt_graph.graph.smoother.gap_modes`)."""
         times = np.asarray(times, float)
         if not len(times):
             return np.zeros((0, 10)), [], []
+        observed = np.ones(len(times), bool) if observed is None else np.asarray(observed, bool)
         context = self._context_times
         filtered = self._rows.path(self._names)
         all_times = np.concatenate([context, times])
-        states = initial_states(all_times, filtered)[len(context):]
+        states = initial_states(all_times, filtered)
+        seen = np.concatenate([self._context_seen, observed])
+        if not observed.all():
+            states = bridge_gaps(all_times, states, seen)
+        states = states[len(context):]
+        models = self.scene.motion.models
         if len(context):
-            raw: list[str | None] = imm_modes(all_times[len(context) - 1:], filtered)
+            raw: list[str | None] = gap_modes(imm_modes(all_times[len(context) - 1:], filtered),
+                                              np.concatenate([[True], observed]), models)
             head = [self._last_mode] if self._last_mode else []
             modes: list[str | None] = modes_with_switches(head + raw)[len(head):]
         else:
-            intervals = imm_modes(times, filtered)
+            intervals = gap_modes(imm_modes(times, filtered), observed, models)
             raw, modes = [None] + intervals, [None] + modes_with_switches(intervals)
         if raw[-1] is not None:
             self._last_mode = raw[-1]
         self._context_times = all_times[-CONTEXT:]
+        self._context_seen = seen[-CONTEXT:]
         self._rows.trim_before(self._context_times[0])
         return states, modes, raw
 

@@ -61,7 +61,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..graph import keys as K
-from ..graph.build import STATE_MODEL
+from ..graph.build import STATE_MODEL, fill_gaps
 from ..graph.naming import named_parameters
 from ..graph.smoother import MODE_NAMES, SmootherOptions, motion_settings
 from ..graph.stack import with_large_stack
@@ -328,8 +328,17 @@ class _Run:
         if not moving.any():
             return range(self.window.end, self.window.end), np.zeros(0, int), relinearizable
         times, inverse = np.unique(batch.time_s[moving], return_inverse=True)
+        observed = None
+        gap = self.options.smoother.gap_epoch_s
+        if gap is not None:  # epochs without readings in beam breaks, as the batch smoother's (build.epochs_of)
+            head = [] if self._previous_time is None else [self._previous_time]
+            filled = fill_gaps(np.concatenate([head, times]), gap)[len(head):]
+            if len(filled) != len(times):
+                observed = np.isin(filled, times)  # fill_gaps keeps the stamps exactly
+                inverse = np.searchsorted(filled, times)[inverse]
+                times = filled
         numbers = self.window.enter(times)
-        states, modes, raw = self.front.guesses(times)
+        states, modes, raw = self.front.guesses(times, observed)
         previous = self._previous_time
         self._check_conditioning(times, modes, previous)
         for i, number in enumerate(numbers):
