@@ -33,6 +33,14 @@ Issue [5/8].  Steps of :func:`smooth`:
    states lie on the chord between the observed epochs around them (:func:`bridge_gaps`) and
    every interval touching them is CA, in both strategies (:func:`gap_modes`).
 
+   Either strategy's CV intervals within ``manoeuvre_margin_s`` (20 ms) of a CA or CT stretch take
+   that stretch's mode (:func:`widen_manoeuvres`): both place a mode change a few epochs late or early
+   (a commanded acceleration step is only a few um of path in its first milliseconds), and CV's
+   density (1e-4) then holds the path to a constant velocity while it already accelerates, with a
+   sigma far below the error.  Measured (``smooth`` on 4 twotrackers seeds, 0.15 of the path):
+   mean NEES over 3.00 - 3.01 s (the motion onset) 17.6 without, 3.4 with the margin; within 15 ms of
+   the later mode changes 4.0 and 2.8; the whole path's ANEES 2.53 and 2.45 (d = 3).
+
 3. **Solve** with the Python-driven Levenberg-Marquardt of :mod:`lt_graph.graph.solver`.
 4. **Marginals**: the 3x3 position covariance of every epoch and the joint
    covariance of the unknowns (:mod:`lt_graph.graph.marginals`), named as in the
@@ -86,6 +94,7 @@ class SmootherOptions:
     sigma_switch: float = 5.0
     max_iterations: int = 30
     gap_epoch_s: float | None = None  # epochs (path rows) at most this far apart inside longer gaps
+    manoeuvre_margin_s: float = 0.02  # CV intervals this close to a CA / CT stretch take its mode (docstring)
     marginals: bool = True
     progress: bool = True
 
@@ -157,6 +166,31 @@ def gap_modes(modes: list[str], observed: np.ndarray, models) -> list[str]:
         return list(modes)
     blind = ~observed[:-1] | ~observed[1:]
     return [fill if b else m for m, b in zip(modes, blind)]
+
+
+def widen_manoeuvres(modes: list[str], times: np.ndarray, margin_s: float) -> list[str]:
+    """``modes`` (one per interval between ``times``) with every CV interval that starts within ``margin_s``
+    after a CA / CT stretch ends, or ends within ``margin_s`` before one starts, in that stretch's mode (the
+    nearer one's if both; module docstring, step 2).  Other modes (None, 'switch' labels) are kept."""
+    out = list(modes)
+    n = len(out)
+    if margin_s <= 0.0 or n < 2:
+        return out
+    times = np.asarray(times, float)
+    moving = np.array([m in ("ca", "ct") for m in modes], bool)
+    idle = np.array([m == "cv" for m in modes], bool)
+    if not (moving.any() and idle.any()):
+        return out
+    index = np.arange(n)
+    last_moving = np.maximum.accumulate(np.where(moving, index, -1))  # the latest moving interval <= i
+    next_moving = np.minimum.accumulate(np.where(moving, index, n)[::-1])[::-1]  # the first one >= i
+    for i in np.flatnonzero(idle):
+        before, after = last_moving[i], next_moving[i]
+        since = times[i] - times[before + 1] if before >= 0 else np.inf  # from the end of the stretch before
+        until = times[after] - times[i + 1] if after < n else np.inf  # to the start of the stretch after
+        if min(since, until) < margin_s:
+            out[i] = modes[before] if since <= until else modes[after]
+    return out
 
 
 def bridge_gaps(times: np.ndarray, states: np.ndarray, observed: np.ndarray) -> np.ndarray:
@@ -311,7 +345,7 @@ def prepare(log: Log, scene: Scene, options: SmootherOptions, seconds: dict | No
                               FilterOptions(turn_rate_psd=options.turn_rate_psd, progress=options.progress))
         times, observed = observed_epochs(log, options.gap_epoch_s)
         states = initial_states(times, filtered)
-        modes = imm_modes(times, filtered)
+        modes = widen_manoeuvres(imm_modes(times, filtered), times, options.manoeuvre_margin_s)
         if not observed.all():  # epochs without readings (gap_epoch_s)
             states = bridge_gaps(times, states, observed)
             modes = gap_modes(modes, observed, scene.motion.models)
@@ -344,7 +378,8 @@ def _smooth(log: Log, scene: Scene, options: SmootherOptions) -> SmootherResult:
         for _ in range(options.passes):
             _say(options, "re-estimating the modes from the smoothed states (Viterbi)")
             costs = mode_costs(model, values, motion)
-            modes = viterbi_modes(costs, scene.motion.transition_matrix, scene.motion.models)
+            modes = widen_manoeuvres(viterbi_modes(costs, scene.motion.transition_matrix, scene.motion.models),
+                                     model.epoch_times, options.manoeuvre_margin_s)
             if options.gap_epoch_s is not None:
                 modes = gap_modes(modes, observed_epochs(log, options.gap_epoch_s)[1], scene.motion.models)
             model = with_modes(model, modes, motion)
@@ -412,5 +447,5 @@ def consistency(path: PathEstimate, truth_position: np.ndarray) -> np.ndarray:
 
 
 __all__ = ["SmootherOptions", "SmootherResult", "smooth", "STRATEGIES", "viterbi_modes", "mode_costs",
-           "motion_settings",
+           "motion_settings", "widen_manoeuvres",
            "initial_states", "imm_modes", "consistency"]

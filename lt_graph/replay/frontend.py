@@ -34,7 +34,7 @@ import numpy as np
 
 from factors.switching import modes_with_switches
 
-from ..graph.smoother import bridge_gaps, gap_modes, imm_modes, initial_states
+from ..graph.smoother import bridge_gaps, gap_modes, imm_modes, initial_states, widen_manoeuvres
 from ..imm import FilterOptions
 from ..imm.imm import IMMEstimator, ModelFilter
 from ..imm.measurement import readings_of
@@ -71,7 +71,7 @@ def _estimator(scene: Scene, options: FilterOptions) -> IMMEstimator:
 class OnlineFront:
     """The IMM over the anchored trackers' kinematic rows, fed batch by batch (module docstring)."""
 
-    def __init__(self, scene: Scene, anchored, options: FilterOptions):
+    def __init__(self, scene: Scene, anchored, options: FilterOptions, margin_s: float = 0.0):
         self.scene = scene
         self.options = options
         self.anchored = np.asarray(sorted(anchored), np.int32)
@@ -83,6 +83,8 @@ class OnlineFront:
         self._context_times = np.empty(0)
         self._context_seen = np.zeros(0, bool)
         self._last_mode: str | None = None
+        self.margin_s = float(margin_s)
+        self._history: tuple[np.ndarray, list[str]] = (np.empty(0), [])  # see _remember
         self._restarting = False  # after a break: waiting for a complete reading
 
     @property
@@ -131,13 +133,16 @@ class OnlineFront:
                                        np.ascontiguousarray(readings.z[start:hi], float), *self._stacked, *out[1:])
         out[0][:] = time_s
 
-    def guesses(self, times: np.ndarray, observed: np.ndarray | None = None
+    def guesses(self, times: np.ndarray, observed: np.ndarray | None = None, lookahead=()
                 ) -> tuple[np.ndarray, list[str], list[str | None]]:
         """Initial states (n, 10) of new epochs ``times``, the factor mode of the interval ending at each (with
         'switch' where a CA or CT stretch starts) and the IMM's mode of that interval; both None for the very
         first epoch (no interval ends at it).  ``observed`` (n,): False for the epochs without readings in a beam
         break; their states lie on the chord and the intervals touching them are CA, as the batch smoother's
-        (:func:`~lt_graph.graph.smoother.bridge_gaps`, :func:`~lt_graph.graph.smoother.gap_modes`)."""
+        (:func:`~lt_graph.graph.smoother.bridge_gaps`, :func:`~lt_graph.graph.smoother.gap_modes`).
+        ``lookahead``: stamps after ``times`` the filter has already seen, so that a CV interval just before a
+        manoeuvre the filter finds there takes its mode (:func:`~lt_graph.graph.smoother.widen_manoeuvres`,
+        with the intervals of the last ``margin_s`` before ``times`` as they were committed)."""
         times = np.asarray(times, float)
         if not len(times):
             return np.zeros((0, 10)), [], []
@@ -150,21 +155,37 @@ class OnlineFront:
         if not observed.all():
             states = bridge_gaps(all_times, states, seen)
         states = states[len(context):]
-        models = self.scene.motion.models
-        if len(context):
-            raw: list[str | None] = gap_modes(imm_modes(all_times[len(context) - 1:], filtered),
-                                              np.concatenate([[True], observed]), models)
-            head = [self._last_mode] if self._last_mode else []
-            modes: list[str | None] = modes_with_switches(head + raw)[len(head):]
+        first = not len(context)
+        bounds = times if first else np.concatenate([context[-1:], times])  # the epochs around the new intervals
+        ahead = np.asarray(lookahead, float)
+        span = np.concatenate([bounds, ahead])
+        span_seen = np.concatenate([observed if first else np.concatenate([[True], observed]), np.ones(len(ahead), bool)])
+        plain = gap_modes(imm_modes(span, filtered), span_seen, self.scene.motion.models)
+        history_times, history_modes = self._history
+        if len(history_modes) and history_times[-1] != span[0]:
+            history_times, history_modes = span[:1], []  # (a first batch, or the filter restarted)
+        widened = widen_manoeuvres(history_modes + plain, np.concatenate([history_times[:-1], span]), self.margin_s)
+        count = len(bounds) - 1
+        new = widened[len(history_modes):len(history_modes) + count]
+        if first:
+            raw: list[str | None] = [None] + new
+            modes: list[str | None] = [None] + modes_with_switches(new)
         else:
-            intervals = gap_modes(imm_modes(times, filtered), observed, models)
-            raw, modes = [None] + intervals, [None] + modes_with_switches(intervals)
+            raw = list(new)
+            head = [self._last_mode] if self._last_mode else []
+            modes = modes_with_switches(head + raw)[len(head):]
         if raw[-1] is not None:
             self._last_mode = raw[-1]
+        self._remember(np.concatenate([history_times[:-1], bounds]), history_modes + plain[:count])
         self._context_times = all_times[-CONTEXT:]
         self._context_seen = seen[-CONTEXT:]
         self._rows.trim_before(self._context_times[0])
         return states, modes, raw
+
+    def _remember(self, times: np.ndarray, modes: list[str]) -> None:
+        """The committed intervals (their unwidened modes) ending within ``margin_s`` of the newest epoch."""
+        keep = int(np.searchsorted(times[1:], times[-1] - self.margin_s, side="left"))
+        self._history = (times[keep:], modes[keep:])
 
 
 class _Rows:

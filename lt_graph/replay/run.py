@@ -202,13 +202,15 @@ class _Run:
         self.front = None
         if surveyed.kinematic_rows:
             filter_options = FilterOptions(turn_rate_psd=options.smoother.turn_rate_psd, progress=False)
-            self.front = OnlineFront(scene, anchored_trackers(scene, surveyed.complete_kinematic), filter_options)
+            self.front = OnlineFront(scene, anchored_trackers(scene, surveyed.complete_kinematic), filter_options,
+                                     options.smoother.manoeuvre_margin_s)
         settings = options.settings
         if settings.factorization != "QR" and (surveyed.static_rows or _ill_conditioned(model)):
             settings = replace(settings, factorization="QR")
         self.smoother = LagSmoother(settings)
         self._modes: deque = deque()  # IMM mode of the interval ending at each window epoch
         self._held: list[Log] = []  # batches before the IMM's first complete reading
+        self._ahead: Log | None = None  # the newest rows, filtered but not yet in the smoother (_look_ahead)
         self._deferred: Log | None = None  # rows of static points not yet initialised
         self._started_unknowns = False
         self._previous_time: float | None = None
@@ -247,6 +249,9 @@ class _Run:
             if not interrupted:
                 for batch in self.batcher.finish():
                     self._batch(batch, final=True)
+                if self._ahead is not None and len(self._ahead):  # (no last batch took them)
+                    self._process(self._ahead, np.zeros(0), True)
+                    self._ahead = None
                 self._flush_deferred()
                 self._emit(self.window.drain(), marginalize=False)
                 parameters = self._parameters()
@@ -270,6 +275,27 @@ class _Run:
         if self._held:
             batch = concatenate(self._held + [batch])
             self._held = []
+        batch, lookahead = self._look_ahead(batch, final)
+        if len(batch):
+            self._process(batch, lookahead, final)
+
+    def _look_ahead(self, batch: Log, final: bool) -> tuple[Log, np.ndarray]:
+        """The rows for the smoother now and the stamps the filter has seen after them: the newest
+        ``manoeuvre_margin_s`` of rows wait for the next batch, so that the modes of the intervals before them
+        see a manoeuvre the filter finds there (:meth:`.frontend.OnlineFront.guesses`; the lag grows by it)."""
+        margin = self.options.smoother.manoeuvre_margin_s
+        if self._ahead is not None:
+            batch = concatenate([self._ahead, batch])
+            self._ahead = None
+        if final or self.front is None or margin <= 0.0 or not len(batch):
+            return batch, np.zeros(0)
+        cut = int(np.searchsorted(batch.time_s, float(batch.time_s[-1]) - margin, side="right"))
+        self._ahead = batch.select(slice(cut, len(batch)))
+        ahead = self._ahead
+        return batch.select(slice(0, cut)), np.unique(ahead.time_s[ahead.kinematic])
+
+    def _process(self, batch: Log, lookahead: np.ndarray, final: bool) -> None:
+        """One update of the smoother with the factors of ``batch`` (module docstring, steps 2 and 3)."""
         self._rows += len(batch)
         graph, values, persistent = gtsam.NonlinearFactorGraph(), gtsam.Values(), []
         if not self._started_unknowns:
@@ -280,7 +306,7 @@ class _Run:
             self._started_unknowns = True
         keys, ready = self._static(batch.select(batch.point >= 0), graph, values, final)
         persistent += keys
-        numbers, epoch_of_row, relinearizable = self._epochs(batch, graph, values)
+        numbers, epoch_of_row, relinearizable = self._epochs(batch, graph, values, lookahead)
         self._add_readings(graph, batch.select(batch.kinematic), [K.state(numbers.start + int(e)) for e in epoch_of_row],
                            True)
         self._add_readings(graph, ready, [self.model.point_key(j) for j in ready.point.tolist()], False)
@@ -318,7 +344,7 @@ class _Run:
         self._add_readings(graph, ready, [self.model.point_key(j) for j in ready.point.tolist()], False)
         self.smoother.update(graph, values, [], keys)
 
-    def _epochs(self, batch: Log, graph, values) -> tuple[range, np.ndarray, list[int]]:
+    def _epochs(self, batch: Log, graph, values, lookahead=()) -> tuple[range, np.ndarray, list[int]]:
         """The batch's new epochs: states, their initial values, motion factors (the first: its prior); and the
         states ISAM2 may relinearise now: the previous batch's, which have seen one period of later data
         (relinearising them matters: at the IMM's velocities the latency's Jacobian ``-J v`` is off, and without
@@ -338,7 +364,7 @@ class _Run:
                 inverse = np.searchsorted(filled, times)[inverse]
                 times = filled
         numbers = self.window.enter(times)
-        states, modes, raw = self.front.guesses(times, observed)
+        states, modes, raw = self.front.guesses(times, observed, lookahead)
         previous = self._previous_time
         self._check_conditioning(times, modes, previous)
         for i, number in enumerate(numbers):

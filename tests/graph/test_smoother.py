@@ -80,6 +80,20 @@ def test_viterbi_recovers_a_designed_mode_sequence():
     assert viterbi_modes(costs, transition, ("cv", "ca", "ct")) == truth
 
 
+def test_cv_intervals_next_to_a_manoeuvre_take_its_mode():
+    from lt_graph.graph.smoother import widen_manoeuvres
+
+    times = np.arange(13) * 0.01  # 12 intervals of 10 ms
+    modes = ["cv"] * 4 + ["ca"] * 2 + ["cv"] * 4 + ["ct"] + ["cv"]
+    # 20 ms: the intervals ending < 20 ms before a stretch starts, or starting < 20 ms after one ends; between
+    # the CA and the CT stretch the nearer one's mode (a tie: the one before)
+    assert widen_manoeuvres(modes, times, 0.02) == ["cv"] * 2 + ["ca"] * 6 + ["ct"] * 4
+    assert widen_manoeuvres(modes, times, 0.0) == modes
+    assert widen_manoeuvres(["cv"] * 5, times[:6], 0.02) == ["cv"] * 5
+    uneven = np.array([0.0, 0.001, 0.05, 0.051, 0.052])  # by time, not by count: a long interval ending
+    assert widen_manoeuvres(["cv", "cv", "cv", "ca"], uneven, 0.02) == ["cv", "ca", "ca", "ca"]  # 1 ms before
+
+
 @pytest.fixture(scope="module")
 def short_cube_result():
     sim = simulate("cube", seed=5, duration_scale=0.1)

@@ -58,10 +58,13 @@ def test_the_sigma_grows_in_the_breaks_and_the_replay_agrees_with_the_batch(runs
         inside = (online.time_s > start) & (online.time_s < start + duration)
         before = (online.time_s > start - 0.3) & (online.time_s < start - 0.1)
         assert sigma[inside].max() > {0.05: 8, 0.5: 500}[duration] * np.median(sigma[before])
-        # measured: 0.46 - 0.84 and 0.24 - 0.95 of the batch's sigma (the replay's interval modes are the IMM's,
-        # the batch's the Viterbi's: the intervals next to a break differ), error at most 0.53 and 0.31 sigma,
-        # at most 0.33 and 0.18 batch sigmas from the batch's estimate
+        # measured: 0.51 - 0.64 and 0.24 - 1.06 of the batch's sigma (the replay's interval modes are the IMM's,
+        # the batch's the Viterbi's: the intervals next to a break differ), error at most 0.62 and 0.33 sigma,
+        # at most 0.15 and 0.17 batch sigmas from the batch's estimate
         ratio = sigma[inside] / batch_sigma[inside]
         assert 0.15 < ratio.min() and ratio.max() < 1.5
         assert np.max(error[inside] / sigma[inside]) < 3.0
         assert np.max(difference[inside] / batch_sigma[inside]) < 1.0
+    # everywhere: measured at most 1.10 batch sigmas (2.68 before the replay's modes looked ahead, at 4.25 s: an
+    # acceleration starting 40 ms before the 0.5 s break, which the IMM's CV held for a few epochs)
+    assert np.max(difference / batch_sigma) < 2.0

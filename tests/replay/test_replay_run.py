@@ -67,8 +67,10 @@ def _start(folder: Path, out: Path) -> subprocess.Popen:
 def _wait_for_rows(path: Path, process: subprocess.Popen, rows: int, timeout: float = 25.0) -> None:
     start = time.monotonic()
     while time.monotonic() - start < timeout:
-        if path.exists() and path.stat().st_size > rows * 170:
-            return
+        if path.exists() and path.stat().st_size > rows * 170:  # then count: writes are padded to pages
+            data = path.read_bytes()
+            if sum(1 for line in data.split(b"\n") if line.strip() and not line.startswith(b"#")) > rows + 1:
+                return
         if process.poll() is not None:
             pytest.fail(f"replay ended before the interruption: {process.communicate()}")
         time.sleep(0.05)
