@@ -141,10 +141,11 @@ def test_outliers_drag_the_plain_smoother(corrupted):
     sim = corrupted[0]
     clean, plain = _run(corrupted, "clean"), _run(corrupted, "plain")
     ratio = _rmse(plain.path, sim.truth) / _rmse(clean.path, sim.truth)
-    # measured x58 (478 um against 8.2 um): mostly through the latency, one unknown every reading shares,
-    # dragged to 2.3 ms (its prior: 0 +- 5 us), i.e. 1.15 mm along the path at 0.5 m/s
-    assert ratio > 10
-    assert abs(plain.parameters["T1.latency_s"].value) > 100e-6
+    # measured x6.8 (55.6 um against 8.1 um), partly through the latency, one unknown every reading shares,
+    # dragged to -17 us (its prior: 0 +- 5 us).  (Before the smoother's manoeuvre margin: x58, the latency at
+    # 2.3 ms: a CV interval next to a manoeuvre left the latency as the only give.)
+    assert ratio > 3
+    assert abs(plain.parameters["T1.latency_s"].value) > 10e-6
 
 
 @pytest.mark.parametrize("loss", ["huber", "cauchy"])
