@@ -394,24 +394,25 @@ def montecarlo_section(report: Report, folder: Path = CAMPAIGNS) -> dict:
     s.text(f"{summary.get('note', '')}. The whole report with its plots: {folder / 'report.html'} (in the repository: "
            "docs/montecarlo/report.html). ANEES over the runs against the chi-square 95 % band of the mean; "
            "coverage: the share of errors inside the stated 95 % ellipsoid.")
-    rows, out = [], {}
+    rows, out, inconsistent = [], {}, []
     for campaign in summary["campaigns"]:
+        title = campaign.get("title", campaign["scenario"])
         for key, method in campaign["methods"].items():
             for quantity in ("path", "parameters"):
                 block = method.get(quantity)
                 if not isinstance(block, dict) or "anees" not in block:
                     continue
                 band = block.get("band") or [float("nan")] * 2
-                rows.append([campaign["scenario"], method.get("label", key), quantity, f"{block['anees']:.3f}",
+                rows.append([title, method.get("label", key), quantity, f"{block['anees']:.3f}",
                              f"[{band[0]:.3f}, {band[1]:.3f}]", f"{block.get('coverage', float('nan')) * 100:.1f} %",
                              block.get("text", "")])
-                out[(campaign["scenario"], key, quantity)] = block
-        s.text(f"{campaign['scenario']}: {campaign['runs']} runs in {campaign['wall_seconds']:.0f} s on "
+                out[(title, key, quantity)] = dict(block, scenario=campaign["scenario"])
+                if block.get("verdict") != "consistent":
+                    inconsistent.append(f"{title}, {method.get('label', key)} ({quantity}): {block.get('text', '')}")
+        s.text(f"{title}: {campaign['runs']} runs in {campaign['wall_seconds']:.0f} s on "
                f"{campaign['workers']} {campaign['backend']}.")
-    s.table(["scenario", "method", "quantity", "ANEES", "95 % band", "coverage", "verdict"], rows,
-            "The filters' covariances are conservative (the KF's and the manufacturer's approximation by ~2.8x in "
-            "sigma); the smoother's path and parameters lie inside their bands; the one-shot calibration is "
-            "optimistic by 2 % in sigma (ANEES 53.3 for 51 components, band upper edge 53.0).")
+    s.table(["campaign", "method", "quantity", "ANEES", "95 % band", "coverage", "verdict"], rows,
+            "Not consistent: " + "; ".join(inconsistent) + "." if inconsistent else "Every method is consistent.")
     return out
 
 

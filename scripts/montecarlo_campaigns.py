@@ -37,7 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenarios", default="cube,twotrackers,multibeam")
     parser.add_argument("--first-seed", type=int, default=1000)
     parser.add_argument("--save", default=None, help="also pickle the campaigns here (to re-render with --load)")
-    parser.add_argument("--load", default=None, help="re-render the report from a --save pickle, run nothing")
+    parser.add_argument("--load", default=None, help="re-render the report from --save pickles (comma-separated: "
+                        "their campaigns in that order), run nothing")
     args = parser.parse_args(argv)
 
     options = {"cube": {"duration_scale": args.duration_scale, "rate_scale": args.rate_scale},
@@ -48,8 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     campaigns = []
     start = time.perf_counter()
     if args.load:
-        with open(args.load, "rb") as handle:
-            campaigns = pickle.load(handle)
+        for name in args.load.split(","):
+            with open(name, "rb") as handle:
+                campaigns += pickle.load(handle)
     else:
         for scenario in [s for s in args.scenarios.split(",") if s]:
             campaigns.append(run_campaign(scenario, args.runs, jobs=args.jobs, scheduler=args.scheduler,
@@ -69,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         print("-", line)
     print()
     for c in campaigns:
-        print(f"{c.scenario}: {len(c.runs)} runs in {c.wall_seconds:.0f} s on {c.workers} workers ({c.backend}); "
+        print(f"{c.title}: {len(c.runs)} runs in {c.wall_seconds:.0f} s on {c.workers} workers ({c.backend}); "
               f"{c.run_seconds / len(c.runs):.1f} s per run")
     print(f"total {total:.0f} s")
     for path in paths:

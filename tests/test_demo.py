@@ -121,11 +121,13 @@ def test_demo_zhuang_figures_7_and_8(demo):
 def test_demo_montecarlo_summary(demo):
     """Issue [8/8]: the kept 100-run campaigns (docs/montecarlo) in the demo report: the smoother consistent."""
     _, numbers = demo
-    campaigns = numbers["montecarlo"]
-    for scenario in ("cube", "twotrackers"):
-        assert campaigns[(scenario, "smooth", "path")]["verdict"] == "consistent"
-        assert campaigns[(scenario, "smooth", "parameters")]["verdict"] == "consistent"
-        assert campaigns[(scenario, "smooth", "path")]["runs"] >= 100
-    assert campaigns[("cube", "filter:kf", "path")]["verdict"] == "conservative"
-    calibration = campaigns[("multibeam", "calibrate:one-shot", "parameters")]
-    assert calibration["runs"] >= 100 and calibration["sigma_factor"] < 1.05  # measured 1.022 (ANEES 53.3, d = 51)
+    campaigns = numbers["montecarlo"]  # keyed by (campaign title, method, quantity)
+    smoother = [(k, v) for k, v in campaigns.items() if k[1] == "smooth"]
+    assert {v["scenario"] for _, v in smoother} == {"cube", "twotrackers"}
+    for (title, _, quantity), block in smoother:
+        assert block["verdict"] == "consistent", (title, quantity, block["text"])
+        assert block["runs"] >= 100
+    kf = [v for k, v in campaigns.items() if k[1] == "filter:kf" and v["scenario"] == "cube"]
+    assert kf and all(v["verdict"] == "conservative" for v in kf)
+    calibration = [v for k, v in campaigns.items() if k[1] == "calibrate:one-shot"]
+    assert calibration and all(v["runs"] >= 100 and v["verdict"] == "consistent" for v in calibration)

@@ -57,6 +57,17 @@ class CampaignResult:
     extra: dict = field(default_factory=dict)
 
     @property
+    def title(self) -> str:
+        """The scenario and, for the kinematic ones, how much of the path at which rate (two campaigns of one
+        scenario differ there)."""
+        o = self.options
+        if o.duration_scale is None:
+            return self.scenario
+        share = "the whole path" if o.duration_scale >= 1.0 else f"{o.duration_scale:g} of the path"
+        rate = "" if o.rate_scale == 1.0 else f", trackers at {o.rate_scale:g}x their rate"
+        return f"{self.scenario} ({share}{rate})"
+
+    @property
     def run_seconds(self) -> float:
         """Sum of the runs' own times (CPU-ish work; wall time times workers when they were busy)."""
         return float(sum(r.seconds for r in self.runs))

@@ -76,7 +76,7 @@ def summary_rows(results) -> list[list]:
         for method, s in c.methods.items():
             if s.path is not None:
                 p = s.path
-                rows.append([c.scenario, label(method), "path", p.dof, p.runs, _number(p.consistency.anees),
+                rows.append([c.title, label(method), "path", p.dof, p.runs, _number(p.consistency.anees),
                              f"[{p.consistency.lower:.3g}, {p.consistency.upper:.3g}]", p.verdict.label,
                              _factor(p.verdict), _percent(p.coverage), _percent(p.epochs_inside),
                              f"[{p.run_interval[0]:.3g}, {p.run_interval[1]:.3g}]: {p.spread_verdict.label}",
@@ -85,13 +85,13 @@ def summary_rows(results) -> list[list]:
             if s.parameters is not None:
                 q = s.parameters
                 dof = int(np.median(q.dof))
-                rows.append([c.scenario, label(method), f"parameters ({len(q.blocks)})", dof, q.runs,
+                rows.append([c.title, label(method), f"parameters ({len(q.blocks)})", dof, q.runs,
                              _number(q.consistency.anees), f"[{q.consistency.lower:.3g}, {q.consistency.upper:.3g}]",
                              q.verdict.label, _factor(q.verdict), _percent(q.coverage), "-", "-",
                              _um(s.point_rmse_m) + " (points)" if s.point_rmse_m is not None else "-", "-",
                              _number(s.seconds_mean, 3)])
             if s.path is None and s.parameters is None:
-                rows.append([c.scenario, label(method), "-", "-", 0, "-", "-", "failed"] + ["-"] * 7)
+                rows.append([c.title, label(method), "-", "-", 0, "-", "-", "failed"] + ["-"] * 7)
     return rows
 
 
@@ -100,7 +100,7 @@ def findings(results) -> list[str]:
     out = []
     for c in _as_list(results):
         for method, s in c.methods.items():
-            name = f"{c.scenario}, {label(method)}"
+            name = f"{c.title}, {label(method)}"
             if s.failed:
                 out.append(f"{name}: {s.failed} of {s.failed + s.runs} runs failed ({'; '.join(s.failures[:2])}).")
             if s.path is not None:
@@ -149,7 +149,7 @@ def _anees_figure(c: CampaignResult):
     ax.set_yscale("log")
     ax.set_xlabel("time [s]"), ax.set_ylabel("ANEES over the runs")
     ax.legend(fontsize=8, ncol=3)
-    ax.set_title(f"{c.scenario}: per-epoch ANEES of the path over {band.count} runs (3 = consistent)")
+    ax.set_title(f"{c.title}: per-epoch ANEES of the path over {band.count} runs (3 = consistent)")
     return fig
 
 
@@ -205,7 +205,7 @@ def _coverage_figure(c: CampaignResult):
     ax.set_ylim(0, 1.02)
     ax.set_ylabel("share inside the 95 % ellipsoid")
     ax.legend(fontsize=7, loc="lower left")
-    ax.set_title(f"{c.scenario}: coverage of the stated 95 % ellipsoids")
+    ax.set_title(f"{c.title}: coverage of the stated 95 % ellipsoids")
     return fig
 
 
@@ -267,7 +267,7 @@ def build_report(results) -> Report:
            "0.5 s are left out (they start from one reading with unknown velocity). The manufacturer's "
            "approximation is a specification, not a covariance of these errors: it is expected to be conservative.")
     for c in campaigns:
-        section = report.section(f"{c.scenario}: {len(c.runs)} runs")
+        section = report.section(f"{c.title}: {len(c.runs)} runs")
         opts = ", ".join(f"{k} = {v}" for k, v in c.options.to_json().items()
                          if v not in (None, [], ()) and k not in ("smoother",))
         section.text(f"Seeds {c.seeds[0]} to {c.seeds[-1]}; options: {opts}. Wall time {c.wall_seconds:.0f} s on "
@@ -373,7 +373,7 @@ def results_json(results) -> dict:
                     item["rms_whitened"] = _finite(m.rms_whitened)
                 row["methods"][method] = item
             per_run.append(row)
-        out.append({"scenario": c.scenario, "runs": len(c.runs), "seeds": [c.seeds[0], c.seeds[-1]],
+        out.append({"scenario": c.scenario, "title": c.title, "runs": len(c.runs), "seeds": [c.seeds[0], c.seeds[-1]],
                     "options": c.options.to_json(), "wall_seconds": c.wall_seconds, "workers": c.workers,
                     "backend": c.backend, "methods": methods, "per_run": per_run})
     return {"format": FORMAT, "campaigns": out}
