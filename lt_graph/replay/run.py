@@ -31,7 +31,8 @@ not determined while the target stands (3 s), and factors marginalised then, 3e-
 truth, left T2's pose 2.3 - 4.8 sigma off its truth at the end (the batch smoother: 0.2 - 2.2).  So
 nothing leaves the window until every such unknown's marginal sigma is below
 :data:`.smoother.SETTLED_SIGMA` with no rebuild pending, or ``settle_max_s`` of log time have
-passed; then the window is relinearised at the current estimate and the due epochs leave.
+passed (then the window is relinearised at the current estimate); then the due epochs leave.  While
+warming up, a rebuild waits until an unknown has moved by more than its own marginal sigma.
 Measured there: settled at 6.6 s (window 11,900 epochs), T2's pose then equal to the batch
 smoother's to 0.01 sigma.  The lag holds from then on; ``path.csv``'s first rows come late.
 
@@ -431,18 +432,20 @@ class _Run:
             return
         self._next_rebuild_check = latest + self.options.rebuild_check_s
         if self._settling and latest - self._first_time >= self.options.settle_max_s:
-            self._end_warm_up(latest)  # the longest warm-up: some unknown is not determined yet
-        elif self.smoother.needs_rebuild():
+            self._end_warm_up(latest, rebuild=True)  # the longest warm-up: some unknown is not determined yet
+        elif self.smoother.needs_rebuild(beyond_sigma=self._settling):
             self.smoother.rebuild()
         elif self._settling and not self.smoother.unsettled():
-            self._end_warm_up(latest)
+            self._end_warm_up(latest, rebuild=False)
 
-    def _end_warm_up(self, latest: float) -> None:
-        """The unknowns are settled (or the warm-up is over): relinearise the whole window at the current
-        estimate, then let the due epochs leave."""
+    def _end_warm_up(self, latest: float, rebuild: bool) -> None:
+        """The unknowns are settled (or the warm-up is over): let the due epochs leave.  With ``rebuild`` the
+        whole window is relinearised at the current estimate first; without, the unknowns are within
+        ``REBUILD_DELTA`` of their linearisation point already (no rebuild was pending)."""
         self._settling = False
         self._settled_at = latest
-        self.smoother.rebuild()
+        if rebuild or self.smoother.needs_rebuild():
+            self.smoother.rebuild()
         self._emit(self.window.due())
 
     # ------------------------------------------------------------------ reporting

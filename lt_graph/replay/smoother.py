@@ -246,14 +246,21 @@ class LagSmoother:
         leaving = [self.states.popleft() for _ in range(count)]
         self.isam.marginalizeLeaves(_key_list(leaving))
 
-    def needs_rebuild(self) -> bool:
-        """True when a persistent variable has moved from its linearisation point by more than ``REBUILD_DELTA``."""
+    def needs_rebuild(self, beyond_sigma: bool = False) -> bool:
+        """True when a persistent variable has moved from its linearisation point by more than ``REBUILD_DELTA``
+        (``beyond_sigma``: and by more than its own marginal sigma, the replay's warm-up: while nothing leaves
+        the window a move within the variable's uncertainty is relinearised later at no loss)."""
         if not self.persistent:
             return False
         delta = self.isam.getDelta()
         for key in self.persistent:
             limit = REBUILD_DELTA.get(chr(gtsam.Symbol(key).chr()))
-            if limit is not None and delta.exists(key) and float(np.max(np.abs(delta.at(key)))) > limit:
+            if limit is None or not delta.exists(key):
+                continue
+            step = np.abs(np.asarray(delta.at(key), float))
+            if float(step.max()) <= limit:
+                continue
+            if not beyond_sigma or np.any(step > np.sqrt(np.diag(self.isam.marginalCovariance(key)))):
                 return True
         return False
 
