@@ -76,8 +76,7 @@ def distance_sphere_factor(pose_key: int, target_key: int, interferometer_m: flo
     t1, t2 = float(theta1_rad), float(theta2_rad)
     l_r0 = float(beam_length_offset_m)
     if mirror_key is None:
-        rho0 = gimbal_mirror.params_from_dict(gimbal_mirror.IDEAL) if mirror_params is None \
-            else np.asarray(mirror_params, float).reshape(gimbal_mirror.N_PARAMS)
+        rho0 = _mirror_or_ideal(mirror_params)
         c_fixed = np.asarray(gimbal_mirror.incidence_point(t1, t2, rho0), float)
         ls_fixed = float(gimbal_mirror.path_change(t1, t2, rho0))
 
@@ -87,10 +86,13 @@ def distance_sphere_factor(pose_key: int, target_key: int, interferometer_m: flo
         l_r = values.atDouble(offset_key) if i_offset is not None else l_r0
         if i_mirror is None:
             c, l_s = c_fixed, ls_fixed
-        else:
+        elif H is None:
             rho = values.atVector(mirror_key)
             c = np.asarray(gimbal_mirror.incidence_point(t1, t2, rho), float)
             l_s = float(gimbal_mirror.path_change(t1, t2, rho))
+        else:  # one evaluation of the mirror geometry for the values and the derivatives
+            c, l_s, _, dq_dp, _, dls_dp = gimbal_mirror.incidence_with_jacobians(t1, t2, values.atVector(mirror_key))
+            c, l_s = np.asarray(c, float), float(l_s)
         if H is None:
             cw = pose.transformFrom(c)
         else:
@@ -109,7 +111,6 @@ def distance_sphere_factor(pose_key: int, target_key: int, interferometer_m: flo
         if i_offset is not None:
             H[i_offset] = np.array([[-1.0]])
         if i_mirror is not None:
-            _, dq_dp, _, dls_dp = gimbal_mirror.incidence_jacobians(t1, t2, rho)
             H[i_mirror] = u @ h_c @ dq_dp + dls_dp.reshape(1, -1)
         return e
 
@@ -163,10 +164,14 @@ def gimbal_reading_factor(pose_key: int, target_key: int, interferometer_m: floa
         r, dr_dx, _ = read_target(values, H is not None)
         l_r = values.atDouble(offset_key) if i_offset is not None else l_r0
         rho = values.atVector(mirror_key) if i_mirror is not None else rho0
-        if i_mirror is None and i_offset is None:
+        variable = i_mirror is not None or i_offset is not None
+        if not variable:
             p = p_fixed
-        else:
+        elif H is None:
             p = np.asarray(gimbal_mirror.target_from_reading(l_m, t1, t2, rho, l_r), float)
+        else:  # one evaluation of the mirror geometry for the values and the derivatives
+            p, _, j_par = gimbal_mirror.target_with_jacobians(l_m, t1, t2, rho, l_r)
+            p = np.asarray(p, float)
         if H is None:
             return pose.transformTo(r) - p
         h_pose = np.empty((3, 6), order="F")
@@ -175,8 +180,7 @@ def gimbal_reading_factor(pose_key: int, target_key: int, interferometer_m: floa
         if i_pose is not None:
             H[i_pose] = h_pose
         H[i_target] = h_r @ dr_dx if is_state else h_r
-        if i_offset is not None or i_mirror is not None:
-            _, j_par = gimbal_mirror.target_jacobians(l_m, t1, t2, rho, l_r)
+        if variable:
             if i_mirror is not None:
                 H[i_mirror] = -j_par[:, :gimbal_mirror.N_PARAMS]
             if i_offset is not None:

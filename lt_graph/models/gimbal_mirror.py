@@ -235,8 +235,9 @@ def target_from_reading(interferometer_m, theta1_rad, theta2_rad, params, beam_l
     return trace(interferometer_m, theta1_rad, theta2_rad, params, beam_length_offset_m).target
 
 
-def target_jacobians(interferometer_m, theta1_rad, theta2_rad, params, beam_length_offset_m):
-    """dP/d(l_m, theta1, theta2) (..., 3, 3) and dP/d(params, l_r) (..., 3, 10), eq. (10), (14).
+def target_with_jacobians(interferometer_m, theta1_rad, theta2_rad, params, beam_length_offset_m):
+    """The target P (..., 3), dP/d(l_m, theta1, theta2) (..., 3, 3) and dP/d(params, l_r) (..., 3, 10), eq. (10),
+    (14), from one evaluation of the mirror geometry.
 
     The parameter columns follow ``PARAMETER_NAMES``; the last one is l_r.
     """
@@ -245,15 +246,26 @@ def target_jacobians(interferometer_m, theta1_rad, theta2_rad, params, beam_leng
     d = dq - br[..., :, None] * ds[..., None, :] + length[..., None, None] * dbr
     j_read = np.concatenate([br[..., :, None], d[..., :2]], axis=-1)
     j_par = np.concatenate([d[..., 2:], br[..., :, None]], axis=-1)
+    return q + length[..., None] * br, j_read, j_par
+
+
+def target_jacobians(interferometer_m, theta1_rad, theta2_rad, params, beam_length_offset_m):
+    """dP/d(l_m, theta1, theta2) (..., 3, 3) and dP/d(params, l_r) (..., 3, 10) (:func:`target_with_jacobians`)."""
+    _, j_read, j_par = target_with_jacobians(interferometer_m, theta1_rad, theta2_rad, params, beam_length_offset_m)
     return j_read, j_par
 
 
+def incidence_with_jacobians(theta1_rad, theta2_rad, params):
+    """Eq. (14)'s Q (..., 3) and l_s (...) with their derivatives, from one evaluation of the geometry:
+    (Q, l_s, dQ/dtheta (..., 3, 2), dQ/dparams (..., 3, 9), dl_s/dtheta (..., 2), dl_s/dparams (..., 9)); what
+    the distance-sphere factor ``|R c_k + t_k - r| = l_m + l_r - l_s`` (eq. 6, 21) needs."""
+    q, s, _, _, (dq, ds, _) = _geometry(theta1_rad, theta2_rad, params, True)
+    return q, s, dq[..., :2], dq[..., 2:], ds[..., :2], ds[..., 2:]
+
+
 def incidence_jacobians(theta1_rad, theta2_rad, params):
-    """Derivatives of eq. (14)'s Q and of l_s: (dQ/dtheta (..., 3, 2), dQ/dparams (..., 3, 9),
-    dl_s/dtheta (..., 2), dl_s/dparams (..., 9)); what the distance-sphere factor
-    ``|R c_k + t_k - r| = l_m + l_r - l_s`` (eq. 6, 21) needs."""
-    _, _, _, _, (dq, ds, _) = _geometry(theta1_rad, theta2_rad, params, True)
-    return dq[..., :2], dq[..., 2:], ds[..., :2], ds[..., 2:]
+    """The derivatives of :func:`incidence_with_jacobians` alone."""
+    return incidence_with_jacobians(theta1_rad, theta2_rad, params)[2:]
 
 
 def _wrap(angle):
