@@ -239,7 +239,8 @@ class _Run:
         gc.freeze()
         failed = True
         try:
-            for block in time_ordered(self.log_path, self.scene, self.survey.trackers, self.options.block_rows):
+            for block in time_ordered(self.log_path, self.scene, self.survey.trackers, self.options.block_rows,
+                                      self.survey.time_sorted):
                 for batch in self.batcher.push(block):
                     self._batch(batch)
                     if self.stop.is_set():

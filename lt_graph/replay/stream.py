@@ -11,8 +11,9 @@
   stamp: rows before ``T = min over the unfinished trackers of their newest buffered stamp``
   are released (stable for equal stamps: tracker order), rows at ``T`` wait, since the
   next block of that tracker may hold more readings of the same stamp.  Each reader holds
-  at most two blocks, so memory does not grow with the log; a log of one tracker is read
-  once (k trackers: k + 1 reads with the survey).
+  at most two blocks, so memory does not grow with the log; a log of one tracker, or one
+  whose rows are in time order already (the survey tells), is read once more after the
+  survey (k trackers otherwise: k + 1 reads with the survey).
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ class Survey:
     kinematic_rows: int
     static_rows: int
     complete_kinematic: tuple[int, ...]  # scene indices of trackers with a complete kinematic reading
+    time_sorted: bool = False  # every row's stamp >= the previous row's, whatever its tracker
 
     @property
     def duration_s(self) -> float:
@@ -54,6 +56,7 @@ def survey(path: str | os.PathLike, scene: Scene, block_rows: int = 32768) -> Su
     complete: set[int] = set()
     planes_of: dict[int, tuple[int, int]] = {}  # point -> (plane, line of its first row)
     source = str(path)
+    previous, time_sorted = -np.inf, True
     for block in iter_log(path, scene.tracker_ids, scene.plane_ids, block_rows):
         source = block.source
         check_points(block)
@@ -61,6 +64,9 @@ def survey(path: str | os.PathLike, scene: Scene, block_rows: int = 32768) -> Su
         check_kinematic(block, scene)
         _check_gimbal_angles(block, scene)
         rows += len(block)
+        if len(block):
+            time_sorted = time_sorted and block.time_s[0] >= previous and bool(np.all(np.diff(block.time_s) >= 0))
+            previous = float(block.time_s[-1])
         first, last = min(first, float(block.time_s.min())), max(last, float(block.time_s.max()))
         trackers.update(int(t) for t in np.unique(block.tracker))
         moving = block.kinematic
@@ -71,7 +77,7 @@ def survey(path: str | os.PathLike, scene: Scene, block_rows: int = 32768) -> Su
         raise InputError(source, "no kinematic row has a complete reading (range, azimuth and zenith) to start the "
                          "path from")
     return Survey(rows, float(first), float(last), tuple(sorted(trackers)), kinematic, rows - kinematic,
-                  tuple(sorted(complete)))
+                  tuple(sorted(complete)), time_sorted)
 
 
 def _check_gimbal_angles(block: Log, scene: Scene) -> None:
@@ -147,10 +153,12 @@ class _Reader:
         return rows if cut == len(rows) else rows.select(slice(0, cut))
 
 
-def time_ordered(path: str | os.PathLike, scene: Scene, trackers, block_rows: int = 4096) -> Iterator[Log]:
-    """Blocks of rows in time order (module docstring); ``trackers``: scene indices present (:class:`Survey`)."""
+def time_ordered(path: str | os.PathLike, scene: Scene, trackers, block_rows: int = 4096,
+                 time_sorted: bool = False) -> Iterator[Log]:
+    """Blocks of rows in time order (module docstring); ``trackers``: scene indices present, ``time_sorted``:
+    the file is in time order already (both from :class:`Survey`): then it is read once, as it is."""
     trackers = list(trackers)
-    if len(trackers) <= 1:
+    if len(trackers) <= 1 or time_sorted:
         yield from iter_log(path, scene.tracker_ids, scene.plane_ids, block_rows)
         return
     readers = [_Reader(_tracker_blocks(path, scene, t, block_rows)) for t in trackers]

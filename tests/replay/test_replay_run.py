@@ -143,6 +143,27 @@ def test_trackers_logged_one_after_the_other_stream_in_time_order(tmp_path):
     assert max(len(b) for b in blocks) <= 3 * 700  # each reader buffers a block or two, not its whole stream
     lines = np.concatenate([b.line for b in blocks])
     assert sorted(lines.tolist()) == read_log(tmp_path / "log.csv").line.tolist()
+    log = Log(log.time_s, log.tracker, log.tracker_ids, range_m=log.range_m, azimuth_rad=np.full(2 * n, 0.1),
+              zenith_rad=np.full(2 * n, 1.5))
+    write_log(tmp_path / "complete.csv", log)
+    from lt_graph.replay.stream import survey
+
+    assert not survey(tmp_path / "complete.csv", scene).time_sorted
+
+
+def test_a_time_sorted_log_is_surveyed_as_such_and_read_once(tmp_path, monkeypatch):
+    import lt_graph.replay.stream as stream
+
+    scene = read_scene(ROOT / "datasets" / "twotrackers" / "scene.toml")
+    surveyed = stream.survey(ROOT / "datasets" / "twotrackers" / "log.csv", scene, block_rows=1000)
+    assert surveyed.time_sorted and surveyed.trackers == (0, 1)
+    readers = []
+    monkeypatch.setattr(stream, "_tracker_blocks", lambda *args: readers.append(args) or iter(()))
+    blocks = list(stream.time_ordered(ROOT / "datasets" / "twotrackers" / "log.csv", scene, surveyed.trackers,
+                                      2000, surveyed.time_sorted))
+    assert not readers and sum(len(b) for b in blocks) == surveyed.rows
+    merged = np.concatenate([b.time_s for b in blocks])
+    assert np.all(np.diff(merged) >= 0)
 
 
 def test_the_solver_keeps_its_linearization_point():
