@@ -151,13 +151,16 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
           motion: MotionSettings | None, initial_points: dict[int, np.ndarray] | None = None,
           robust: str | None = None, robust_k: float | None = None,
           initial_state_sigmas: np.ndarray | None = None, angles: bool = True,
-          gap_epoch_s: float | None = None) -> ModelGraph:
+          gap_epoch_s: float | None = None, noise_values: gtsam.Values | None = None) -> ModelGraph:
     """The whole graph; ``initial_states`` (n_epochs, 10) and ``interval_modes`` (n_epochs - 1) for kinematic logs.
 
     ``angles=False``: distance-only readings (Zhuang section 3.2): the angles are no measurements;
     a gimbal-mirror tracker's angles still place the beam on its mirror (the distance sphere, eq. 21).
     ``gap_epoch_s``: epochs without readings inside longer intervals (:func:`epochs_of`); ``initial_states``
     then has one row per epoch of ``epochs_of(log, gap_epoch_s)``.
+    ``noise_values``: estimated mirror parameters and beam-length offsets (a solution of this graph) at which
+    the gimbal-mirror readings' noise ``J S J^T`` is evaluated, instead of the scene's guesses (the priors stay
+    the scene's).
     """
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
@@ -211,6 +214,10 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
                 values.insert(key, vector)
                 add_prior(gtsam.PriorFactorVector(key, vector, gtsam.noiseModel.Diagonal.Sigmas(sigma)))
                 unknowns.append(Unknown(tracker.id, kind, key, names, all_names))
+        if noise_values is not None and tracker.model == "gimbal-mirror":  # the reading noise at an estimate
+            for name, key in (("offset", setup["offset_key"]), ("mirror", setup["mirror_key"])):
+                if key is not None and noise_values.exists(key):
+                    setup[name] = noise_values.atDouble(key) if name == "offset" else noise_values.atVector(key)
         tracker_setup.append(setup)
 
     # ---------------------------------------------------------------- planes

@@ -71,6 +71,7 @@ class CalibrationOptions:
     measurements: str = "angles-and-distance"
     max_iterations: int = 100
     relative_error_tol: float = 1e-10
+    noise_passes: int = 1  # re-solves with the gimbal-mirror readings' noise at the last solution (_solve_graph)
     marginals: bool = True
     progress: bool = True
 
@@ -151,13 +152,24 @@ def target_points(log: Log, scene: Scene) -> dict[int, np.ndarray]:
 
 # ------------------------------------------------------------------------------------------------ one graph
 def _solve_graph(name: str, log: Log, scene: Scene, options: CalibrationOptions, angles: bool):
+    """Solve; then ``noise_passes`` times again from the solution with the gimbal-mirror readings' noise
+    ``J S J^T`` at its mirror parameters and offsets (``build(noise_values=)``): made at the scene's guesses
+    (10 mrad off in the beam direction), it turns the 70 um angle axis of the noise into the 0.6 um
+    range direction, which misweighs the readings and understates the covariance."""
     start = time.perf_counter()
-    model = build(log, scene, None, None, None, target_points(log, scene), angles=angles)
+    points = target_points(log, scene)
+    model = build(log, scene, None, None, None, points, angles=angles)
     _say(options, f"{name}: {model.graph.size()} factors, {model.initial.size()} variables")
-    result: SolverResult = optimize(model.graph, model.initial, SolverParams(
-        max_iterations=options.max_iterations, relative_error_tol=options.relative_error_tol,
-        absolute_error_tol=0.0, diagonal_damping=True, lambda_upper_bound=1e12))  # um-level noise: scale-free damping
-    return model, result, Stage(name, time.perf_counter() - start, result.iterations, result.error)
+    params = SolverParams(max_iterations=options.max_iterations, relative_error_tol=options.relative_error_tol,
+                          absolute_error_tol=0.0, diagonal_damping=True,
+                          lambda_upper_bound=1e12)  # um-level noise: scale-free damping
+    result: SolverResult = optimize(model.graph, model.initial, params)
+    iterations = result.iterations
+    for _ in range(options.noise_passes if angles else 0):
+        model = build(log, scene, None, None, None, points, angles=angles, noise_values=result.values)
+        result = optimize(model.graph, result.values, params)
+        iterations += result.iterations
+    return model, result, Stage(name, time.perf_counter() - start, iterations, result.error)
 
 
 def _finish(log: Log, scene: Scene, model: ModelGraph, values: gtsam.Values, stages: list[Stage],
