@@ -309,6 +309,22 @@ def viterbi_modes(costs: np.ndarray, transition: np.ndarray, models: tuple[str, 
     return [models[i] for i in path]
 
 
+def _gimbal_noise_estimated(model: ModelGraph, scene: Scene) -> bool:
+    """Whether a gimbal-mirror tracker's mirror parameters or beam-length offset are unknowns: its readings' noise
+    ``J S J^T`` then depends on them (:func:`lt_graph.graph.calibration.calibrate` measured why that matters)."""
+    gimbal = {t.id for t in scene.trackers if t.model == "gimbal-mirror"}
+    return any(u.owner in gimbal and u.kind in ("mirror", "range_offset") for u in model.unknowns)
+
+
+def _reweighed(model: ModelGraph, log: Log, scene: Scene, values: gtsam.Values, motion, options: SmootherOptions
+               ) -> ModelGraph:
+    """The same graph (modes included) with the gimbal-mirror readings' noise at ``values``."""
+    states = np.array([values.atVector(k) for k in model.epoch_keys]) if model.epoch_keys else None
+    points = {j: np.asarray(values.atPoint3(key), float) for j, key in model.point_keys.items()}
+    return build(log, scene, states, model.interval_modes if model.epoch_keys else None, motion, points,
+                 options.robust, options.robust_k, gap_epoch_s=options.gap_epoch_s, noise_values=values)
+
+
 def _solve(model: ModelGraph, values: gtsam.Values, options: SmootherOptions) -> SolverResult:
     params = SolverParams(max_iterations=options.max_iterations)
     return optimize(model.graph, values, params)
@@ -387,6 +403,12 @@ def _smooth(log: Log, scene: Scene, options: SmootherOptions) -> SmootherResult:
             result = _solve(model, warm, options)
             solves.append(result)
             values = result.values
+    if _gimbal_noise_estimated(model, scene):
+        _say(options, "gimbal-mirror readings' noise at the solution: solving again")
+        model = _reweighed(model, log, scene, values, motion, options)
+        result = _solve(model, values, options)
+        solves.append(result)
+        values = result.values
     seconds["solve"] = time.perf_counter() - start
 
     start = time.perf_counter()

@@ -105,6 +105,7 @@ class ReplayModel:
     def __post_init__(self):
         self.base = build(empty_log(self.scene), self.scene, None, None, self.motion)
         self._setups = [self._setup(i) for i in range(len(self.scene.trackers))]
+        self._noise_at_parameters()
         if self.base.graph.size() != len(self.base.prior_factors):
             raise RuntimeError("build() of an empty log made factors other than priors")
 
@@ -122,6 +123,20 @@ class ReplayModel:
             setup.mirror_key = kinds.get("mirror")
             setup.mirror = gimbal_mirror.params_from_dict(tracker.alignment)
         return setup
+
+    def _noise_at_parameters(self) -> None:
+        """With ``--parameters``, a gimbal-mirror tracker's reading noise ``J S J^T`` is taken at the file's mirror
+        parameters and beam-length offset (a calibration's estimates), not at the scene's guesses (as
+        ``calibrate`` re-evaluates it at its solution: measured there, the guesses' noise understated the
+        covariance, ANEES 53.3 against 50.0 for d = 51)."""
+        replaced = parameter_priors(self.base, self.scene, self.parameters, self.parameters_source)
+        for tracker, setup in zip(self.scene.trackers, self._setups):
+            if tracker.model != "gimbal-mirror":
+                continue
+            if setup.mirror_key in replaced:
+                setup.mirror = np.asarray(replaced[setup.mirror_key][1], float)
+            if setup.offset_key in replaced:
+                setup.offset = float(replaced[setup.offset_key][1])
 
     @property
     def unknown_keys(self) -> list[int]:

@@ -45,3 +45,21 @@ def test_the_final_graph_weighs_the_readings_at_the_estimate():
     reweighted = build(sim.log, sim.scene, None, None, None, noise_values=result.values)
     for index in plain.prior_factors:
         assert plain.graph.at(int(index)).error(result.values) == reweighted.graph.at(int(index)).error(result.values)
+
+
+def test_the_smoother_weighs_gimbal_readings_at_its_solution_too():
+    from lt_graph.graph.smoother import SmootherOptions, smooth
+
+    sim = simulate("multibeam", seed=4, points_per_plane=6)
+    result = smooth(sim.log, sim.scene, SmootherOptions(progress=False, marginals=False))
+    assert len(result.solves) == 2  # the solve, then the one with the noise at its solution
+    i = 1
+    tracker = sim.scene.trackers[i]
+    rows = list(result.model.reading_rows)
+    row = int(np.flatnonzero(sim.log.tracker == i)[0])
+    reading = sim.log.range_m[row], sim.log.azimuth_rad[row], sim.log.zenith_rad[row]
+    used = result.model.graph.at(int(result.model.reading_factors[rows.index(row)])).noiseModel()
+    first = result.solves[0].values
+    at_first = gimbal_reading_noise(*reading, tracker.measurement_sigmas, first.atVector(K.mirror(i)),
+                                    first.atDouble(K.offset(i)))
+    np.testing.assert_allclose(_ratios(at_first, used), 1.0, atol=1e-9)
