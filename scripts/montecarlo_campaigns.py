@@ -13,14 +13,17 @@ runs to a Dask cluster instead of ``--jobs`` local processes.
 from __future__ import annotations
 
 import argparse
+import json
 import pickle
 import sys
 import time
+from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
     from lt_graph.montecarlo import run_campaign, write_campaign
-    from lt_graph.montecarlo.report import HEADER, findings, summary_rows
+    from lt_graph.io.atomic import write_text
+    from lt_graph.montecarlo.report import HEADER, findings, summary_json, summary_rows
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=100)
@@ -37,6 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenarios", default="cube,twotrackers,multibeam")
     parser.add_argument("--first-seed", type=int, default=1000)
     parser.add_argument("--save", default=None, help="also pickle the campaigns here (to re-render with --load)")
+    parser.add_argument("--summary", action="store_true", help="also write summary.json (no per-run arrays)")
+    parser.add_argument("--note", default=None, help="summary.json's note on how the campaigns were run")
     parser.add_argument("--load", default=None, help="re-render the report from --save pickles (comma-separated: "
                         "their campaigns in that order), run nothing")
     args = parser.parse_args(argv)
@@ -60,6 +65,13 @@ def main(argv: list[str] | None = None) -> int:
             with open(args.save, "wb") as handle:
                 pickle.dump(campaigns, handle)
     paths = write_campaign(campaigns, args.out)
+    if args.summary:  # what docs/montecarlo keeps for the demo report
+        note = args.note or ("summary of results.json from `.venv/bin/python scripts/montecarlo_campaigns.py " +
+                             " ".join(argv if argv is not None else sys.argv[1:]) + "`")
+        note += "; per-run and per-epoch arrays left out"
+        summary = Path(args.out) / "summary.json"
+        write_text(summary, json.dumps(summary_json(campaigns, note), indent=1) + "\n")
+        paths.append(summary)
     total = time.perf_counter() - start
 
     rows = [HEADER] + [[str(c) for c in row] for row in summary_rows(campaigns)]

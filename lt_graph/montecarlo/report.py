@@ -379,6 +379,23 @@ def results_json(results) -> dict:
     return {"format": FORMAT, "campaigns": out}
 
 
+def summary_json(results, note: str = "") -> dict:
+    """:func:`results_json` without the per-run rows and the per-epoch arrays (what ``docs/montecarlo`` keeps for
+    the demo report), with ``note`` saying how the campaigns were run."""
+    document = results_json(results)
+    for campaign in document["campaigns"]:
+        campaign.pop("per_run", None)
+        for method in campaign["methods"].values():
+            path, parameters = method.get("path"), method.get("parameters")
+            if isinstance(path, dict):
+                path.pop("time_s", None)
+                path.pop("anees_per_epoch", None)
+            if isinstance(parameters, dict) and isinstance(parameters.get("dof"), list):
+                parameters["dof"] = None  # per run
+    document["note"] = note
+    return document
+
+
 def montecarlo_report(results: CampaignResult | Sequence[CampaignResult], out_dir: str | os.PathLike) -> list[Path]:
     """Write ``report.html`` and ``results.json`` into ``out_dir``; their paths."""
     out = Path(out_dir)
