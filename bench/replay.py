@@ -300,7 +300,7 @@ class IFLSWindow:
         self._leaving += self.states[:count]
         del self.states[:count]
 
-    def needs_rebuild(self) -> bool:
+    def needs_rebuild(self, beyond_sigma: bool = False) -> bool:
         return False
 
     def use_qr(self) -> None:
