@@ -25,9 +25,9 @@ and ``r > sqrt(3) k`` = 4.13 (Cauchy, tail 7e-4): about 0.07 % false flags for
 Cauchy, none to speak of for Huber, while an outlier of 0.5 mm (20 sigma of the
 cube tracker's angles across the beam, 50 sigma along it) is far beyond either.
 Measured on the cube, 1 % of the readings moved by 0.1 to 5 mm (``python -m bench
-robust``, 17,395 readings, 174 outliers): Huber precision 0.994, recall 0.989;
-Cauchy 0.940 and 0.994; recall 1.000 for both over the moves of >= 0.5 mm; on
-the clean log Huber flags none, Cauchy 11 (0.06 %).  At weight 0.5 the precision
+robust``, 17,395 readings, 174 outliers; session 3): Huber precision 1.000, recall
+0.989; Cauchy 0.951 and 0.994; recall 1.000 for both over the moves of >= 0.5 mm; on
+the clean log Huber flags none, Cauchy 10 (0.06 %).  At weight 0.5 the precision
 was 0.16 (Huber) and 0.09 (Cauchy) on a shorter run.
 
 :func:`write_residuals` writes ``residuals.csv`` (one row per reading factor)
