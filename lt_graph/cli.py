@@ -225,6 +225,14 @@ def _warn(warnings) -> None:
         print(f"lt-graph: warning: {warning}", file=sys.stderr)
 
 
+def _fault_arguments(p, robust_note: str) -> None:
+    """``--robust`` and ``--gap-epochs``, shared by smooth and replay (``robust_note``: what the loss writes)."""
+    p.add_argument("--robust", choices=("huber", "cauchy"), help="robust loss on the reading factors" + robust_note)
+    p.add_argument("--gap-epochs", type=_positive_float, metavar="SECONDS",
+                   help="epochs without readings at most SECONDS apart inside longer gaps (beam breaks): path.csv "
+                   "then has rows, and sigmas, through them (default: none, a gap is one motion interval)")
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -298,11 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strategy", choices=("viterbi", "imm"), default="viterbi",
                    help="motion-model switching: the IMM's most probable mode per interval (imm), or that solution's "
                    "modes re-estimated from the smoothed states (viterbi, default)")
-    p.add_argument("--robust", choices=("huber", "cauchy"), help="robust loss on the reading factors; writes "
-                   "residuals.csv (whitened residual, weight and down-weighted flag of every reading)")
-    p.add_argument("--gap-epochs", type=_positive_float, metavar="SECONDS",
-                   help="epochs without readings at most SECONDS apart inside longer gaps (beam breaks): path.csv "
-                   "then has rows, and sigmas, through them (default: none, a gap is one motion interval)")
+    _fault_arguments(p, "; writes residuals.csv (whitened residual, weight and down-weighted flag of every reading)")
     p.set_defaults(run=_smooth)
 
     p = commands.add_parser("calibrate", help="static / multi-beam self-calibration: parameters.json, "
@@ -339,9 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("log")
     p.add_argument("--scene", required=True)
     p.add_argument("--lag", required=True, type=float, metavar="SECONDS", help="the window's length in log time")
-    p.add_argument("--robust", choices=("huber", "cauchy"), help="robust loss on the reading factors (as smooth's)")
-    p.add_argument("--gap-epochs", type=_positive_float, metavar="SECONDS",
-                   help="epochs without readings at most SECONDS apart inside longer gaps (beam breaks), as smooth's")
+    _fault_arguments(p, " (no residuals.csv)")
     p.add_argument("--warm-up-max", type=float, default=30.0, metavar="SECONDS",
                    help="longest warm-up in log time: no epoch leaves the window before the tracker poses, alignment "
                         "or planes estimated online are settled (default 30; 0: none)")

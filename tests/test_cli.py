@@ -137,11 +137,17 @@ def test_filter_writes_path_csv(tmp_path, capsys, short_cube, method):
     assert len(path) > 4000 and np.all(np.linalg.eigvalsh(path.covariance_m2) > 0)
 
 
-def test_filter_bad_input_writes_nothing(tmp_path, capsys, short_cube):
+def _bad_range_log(short_cube, tmp_path):
+    """The short cube log with line 101's range made unreadable."""
     log = tmp_path / "log.csv"
     lines = (short_cube / "log.csv").read_text().splitlines()
     lines[100] = lines[100].replace(",T1,", ",T1,x")
     log.write_text("\n".join(lines) + "\n")
+    return log
+
+
+def test_filter_bad_input_writes_nothing(tmp_path, capsys, short_cube):
+    log = _bad_range_log(short_cube, tmp_path)
     out = tmp_path / "out"
     code, _, err = run(["filter", log, "--scene", short_cube / "scene.toml", "--method", "imm", "--out", out], capsys)
     assert code == 2 and f"{log}:101: column 'range_m'" in err
@@ -192,10 +198,7 @@ def test_replay_writes_path_and_refuses_bad_input(tmp_path, capsys, short_cube):
     assert code == 0 and (out / "path.csv").exists()
     rows = (out / "path.csv").read_text().splitlines()
     assert rows[0].startswith("time_s,x_m") and len(rows) > 1000  # every 1 kHz epoch of the 5 s log
-    log = tmp_path / "log.csv"
-    lines = (short_cube / "log.csv").read_text().splitlines()
-    lines[100] = lines[100].replace(",T1,", ",T1,x")
-    log.write_text("\n".join(lines) + "\n")
+    log = _bad_range_log(short_cube, tmp_path)
     bad = tmp_path / "bad"
     code, _, err = run(["replay", log, "--scene", short_cube / "scene.toml", "--lag", "0.2", "--out", bad], capsys)
     assert code == 2 and f"{log}:101: column 'range_m'" in err

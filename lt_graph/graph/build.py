@@ -372,6 +372,14 @@ def _gimbal_factor(tracker, setup, target_key, model, r, h, v, robust, robust_k,
                                  mirror_params=setup["mirror"], state_model=model)
 
 
+def gimbal_noise_varies(model: ModelGraph, scene: Scene) -> bool:
+    """Whether a gimbal-mirror tracker's mirror parameters or beam-length offset are unknowns of ``model``: its
+    readings' noise ``J S J^T`` then depends on them, and a solution's values give it better than the scene's
+    guesses (``build(noise_values=...)``)."""
+    gimbal = {t.id for t in scene.trackers if t.model == "gimbal-mirror"}
+    return any(u.owner in gimbal and u.kind in ("mirror", "range_offset") for u in model.unknowns)
+
+
 def first_state_sigmas() -> np.ndarray:
     """Weak prior on the first state: 1 m position, 1 m/s velocity, 10 m/s^2 acceleration, 10 rad/s turn rate."""
     sigma = np.empty(DIMENSION)

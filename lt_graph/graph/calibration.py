@@ -47,7 +47,7 @@ from ..models.frames import rpy_from_rotation
 from ..models.readings import TrackerPose
 from ..models.trilateration import multibeam_targets
 from ..progress import stage as _stage
-from .build import ModelGraph, build
+from .build import ModelGraph, build, gimbal_noise_varies
 from .determinacy import apply_observability
 from .marginals import Marginals
 from .model_observability import observability_of
@@ -165,7 +165,7 @@ def _solve_graph(name: str, log: Log, scene: Scene, options: CalibrationOptions,
                           lambda_upper_bound=1e12)  # um-level noise: scale-free damping
     result: SolverResult = optimize(model.graph, model.initial, params)
     iterations = result.iterations
-    for _ in range(options.noise_passes if angles else 0):
+    for _ in range(options.noise_passes if angles and gimbal_noise_varies(model, scene) else 0):
         model = build(log, scene, None, None, None, points, angles=angles, noise_values=result.values)
         result = optimize(model.graph, result.values, params)
         iterations += result.iterations

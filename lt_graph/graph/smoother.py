@@ -64,7 +64,7 @@ from ..io.scene import Scene
 from ..models.motion import MODELS, turn_rate_from_kinematics
 from ..models.readings import TrackerPose, local_points
 from ..progress import stage
-from .build import MotionSettings, ModelGraph, build, epochs_of, with_modes
+from .build import MotionSettings, ModelGraph, build, epochs_of, gimbal_noise_varies, with_modes
 from .determinacy import apply_observability
 from .model_observability import observability_of
 from .observability import Observability
@@ -182,14 +182,12 @@ def widen_manoeuvres(modes: list[str], times: np.ndarray, margin_s: float) -> li
     if not (moving.any() and idle.any()):
         return out
     index = np.arange(n)
-    last_moving = np.maximum.accumulate(np.where(moving, index, -1))  # the latest moving interval <= i
-    next_moving = np.minimum.accumulate(np.where(moving, index, n)[::-1])[::-1]  # the first one >= i
-    for i in np.flatnonzero(idle):
-        before, after = last_moving[i], next_moving[i]
-        since = times[i] - times[before + 1] if before >= 0 else np.inf  # from the end of the stretch before
-        until = times[after] - times[i + 1] if after < n else np.inf  # to the start of the stretch after
-        if min(since, until) < margin_s:
-            out[i] = modes[before] if since <= until else modes[after]
+    before = np.maximum.accumulate(np.where(moving, index, -1))  # the latest moving interval <= i
+    after = np.minimum.accumulate(np.where(moving, index, n)[::-1])[::-1]  # the first one >= i
+    since = np.where(before >= 0, times[:n] - times[before + 1], np.inf)  # from the end of the stretch before
+    until = np.where(after < n, times[after] - times[1:], np.inf)  # to the start of the stretch after
+    for i in np.flatnonzero(idle & (np.minimum(since, until) < margin_s)):
+        out[i] = modes[before[i]] if since[i] <= until[i] else modes[after[i]]
     return out
 
 
@@ -309,13 +307,6 @@ def viterbi_modes(costs: np.ndarray, transition: np.ndarray, models: tuple[str, 
     return [models[i] for i in path]
 
 
-def _gimbal_noise_estimated(model: ModelGraph, scene: Scene) -> bool:
-    """Whether a gimbal-mirror tracker's mirror parameters or beam-length offset are unknowns: its readings' noise
-    ``J S J^T`` then depends on them (:func:`lt_graph.graph.calibration.calibrate` measured why that matters)."""
-    gimbal = {t.id for t in scene.trackers if t.model == "gimbal-mirror"}
-    return any(u.owner in gimbal and u.kind in ("mirror", "range_offset") for u in model.unknowns)
-
-
 def _reweighed(model: ModelGraph, log: Log, scene: Scene, values: gtsam.Values, motion, options: SmootherOptions
                ) -> ModelGraph:
     """The same graph (modes included) with the gimbal-mirror readings' noise at ``values``."""
@@ -403,7 +394,7 @@ def _smooth(log: Log, scene: Scene, options: SmootherOptions) -> SmootherResult:
             result = _solve(model, warm, options)
             solves.append(result)
             values = result.values
-    if _gimbal_noise_estimated(model, scene):
+    if gimbal_noise_varies(model, scene):
         _say(options, "gimbal-mirror readings' noise at the solution: solving again")
         model = _reweighed(model, log, scene, values, motion, options)
         result = _solve(model, values, options)

@@ -101,10 +101,12 @@ class ReplayModel:
     _motion_cache: dict = field(init=False, default_factory=dict)
     _points: dict = field(init=False, default_factory=dict)  # log point index -> key, once initialised
     _noise_cache: dict = field(init=False, default_factory=dict)
+    _replaced: dict = field(init=False, default_factory=dict)  # parameter_priors of --parameters, by key
 
     def __post_init__(self):
         self.base = build(empty_log(self.scene), self.scene, None, None, self.motion)
         self._setups = [self._setup(i) for i in range(len(self.scene.trackers))]
+        self._replaced = parameter_priors(self.base, self.scene, self.parameters, self.parameters_source)
         self._noise_at_parameters()
         if self.base.graph.size() != len(self.base.prior_factors):
             raise RuntimeError("build() of an empty log made factors other than priors")
@@ -129,7 +131,7 @@ class ReplayModel:
         parameters and beam-length offset (a calibration's estimates), not at the scene's guesses (as
         ``calibrate`` re-evaluates it at its solution: measured there, the guesses' noise understated the
         covariance, ANEES 53.3 against 50.0 for d = 51)."""
-        replaced = parameter_priors(self.base, self.scene, self.parameters, self.parameters_source)
+        replaced = self._replaced
         for tracker, setup in zip(self.scene.trackers, self._setups):
             if tracker.model != "gimbal-mirror":
                 continue
@@ -146,7 +148,7 @@ class ReplayModel:
         """The unknowns' priors and initial values (the first update)."""
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values(self.base.initial)
-        replaced = parameter_priors(self.base, self.scene, self.parameters, self.parameters_source)
+        replaced = self._replaced
         for index in self.base.prior_factors:
             factor = self.base.graph.at(int(index))
             if int(factor.keys()[0]) not in replaced:

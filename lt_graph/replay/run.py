@@ -146,7 +146,7 @@ def replay(log_path: str | os.PathLike, scene_path: str | os.PathLike, lag_s: fl
     surveyed = survey(log_path, scene)
     model = ReplayModel(scene, motion_settings(scene, options.smoother), parameters, str(parameters_path or ""),
                         options.smoother.robust, options.smoother.robust_k)
-    model.unknowns()  # input errors of the parameters file, before any output
+    # (ReplayModel raises the parameters file's input errors: before any output)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     writer = PathAppender(out / "path.csv", MODE_NAMES, options.fsync_interval_s)
@@ -224,8 +224,7 @@ class _Run:
         self._next_progress = 0.0
         self._first_time = surveyed.first_time_s
         #: warm-up (module docstring): nothing leaves the window until the curved unknowns are settled
-        self._settling = options.settle_max_s > 0.0 and self.front is not None and any(
-            u.kind in SETTLING_KINDS for u in model.base.unknowns)
+        self._settling = options.settle_max_s > 0.0 and self.front is not None and _ill_conditioned(model)
         self._settled_at: float | None = None
 
     # ------------------------------------------------------------------ the loop
@@ -442,10 +441,11 @@ class _Run:
     def _end_warm_up(self, latest: float, rebuild: bool) -> None:
         """The unknowns are settled (or the warm-up is over): let the due epochs leave.  With ``rebuild`` the
         whole window is relinearised at the current estimate first; without, the unknowns are within
-        ``REBUILD_DELTA`` of their linearisation point already (no rebuild was pending)."""
+        ``REBUILD_DELTA`` of their linearisation point already (no rebuild was pending, and a settled sigma is
+        below that threshold)."""
         self._settling = False
         self._settled_at = latest
-        if rebuild or self.smoother.needs_rebuild():
+        if rebuild:
             self.smoother.rebuild()
         self._emit(self.window.due())
 

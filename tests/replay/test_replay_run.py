@@ -166,14 +166,20 @@ def test_a_time_sorted_log_is_surveyed_as_such_and_read_once(tmp_path, monkeypat
     assert np.all(np.diff(merged) >= 0)
 
 
+def _priors(count: int, sigma: float, start_at_prior: bool):
+    """``count`` 10-D states, state k with a prior at k (initial value k, or 0), as one update."""
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    keys = [gtsam.symbol("x", k) for k in range(count)]
+    noise = gtsam.noiseModel.Isotropic.Sigma(10, sigma)
+    for k, key in enumerate(keys):
+        values.insert(key, np.full(10, float(k)) if start_at_prior else np.zeros(10))
+        graph.add(gtsam.PriorFactorVector(key, np.full(10, float(k)), noise))
+    return graph, values, keys
+
+
 def test_the_solver_keeps_its_linearization_point():
     smoother = LagSmoother()
-    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-    keys = [gtsam.symbol("x", k) for k in range(3)]
-    noise = gtsam.noiseModel.Isotropic.Sigma(10, 1.0)
-    for k, key in enumerate(keys):
-        values.insert(key, np.full(10, float(k)))
-        graph.add(gtsam.PriorFactorVector(key, np.full(10, float(k)), noise))
+    graph, values, keys = _priors(3, 1.0, True)
     smoother.update(graph, values, keys)
     # notes section 1: a held wrapper is what keeps CustomFactor callbacks from copying the window
     assert smoother.isam.getLinearizationPoint() is smoother.linearization_point
@@ -186,12 +192,7 @@ def test_the_solver_keeps_its_linearization_point():
 
 def test_a_cholesky_failure_restarts_in_qr_from_the_linearization_point():
     smoother = LagSmoother()
-    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-    keys = [gtsam.symbol("x", k) for k in range(4)]
-    noise = gtsam.noiseModel.Isotropic.Sigma(10, 0.1)
-    for k, key in enumerate(keys):
-        values.insert(key, np.zeros(10))
-        graph.add(gtsam.PriorFactorVector(key, np.full(10, float(k)), noise))
+    graph, values, keys = _priors(4, 0.1, False)
     smoother.update(graph, values, keys)
     before = [smoother.estimate(k) for k in keys]
     smoother._recover()  # what update() does when ISAM2's Cholesky throws "indeterminate"
