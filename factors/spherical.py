@@ -3,7 +3,9 @@
 Model (Ulrich eq. 1, formats spec): the target in the tracker frame is
 ``q = pose^-1 * p`` (pose = world from tracker, ``p_world = R q + t``), and the ideal reading
 is ``(d, theta, phi) = (|q|, atan2(q_y, q_x), atan2(hypot(q_x, q_y), q_z))``
-(:func:`lt_graph.models.spherical.reading_from_point`).
+(:class:`lt_graph.models.instruments.Spherical`; the factor evaluates it and its Jacobian
+``d(d, theta, phi)/dq`` with the model's compiled single-point kernel
+:func:`lt_graph.models.spherical.reading_and_jacobian_into`).
 
 Residual, in measurement space, one row per present component (range, azimuth, zenith):
 ``e = (d, theta, phi)(q) - c(z)``, the azimuth row wrapped to (-pi, pi], where ``c(z)`` is
@@ -35,12 +37,15 @@ import numpy as np
 import gtsam
 
 from lt_graph.models import leica_mirror
+from lt_graph.models.instruments import Spherical
+from lt_graph.models.spherical import reading_and_jacobian_into
 from .noise import as_noise_model
 from .target import TargetReader
 
 __all__ = ["spherical_factor", "reading_noise", "predicted_reading"]
 
 _TWO_PI = 2.0 * math.pi
+SPHERICAL = Spherical()
 
 
 def _wrap_angle(a: float) -> float:
@@ -71,11 +76,8 @@ def _present(value) -> bool:
 
 
 def predicted_reading(pose: gtsam.Pose3, point) -> np.ndarray:
-    """The ideal reading (d, theta, phi) of a world point from a tracker at ``pose``."""
-    q = pose.transformTo(np.asarray(point, float))
-    x, y, z = (float(c) for c in q)
-    rho = math.hypot(x, y)
-    return np.array([math.sqrt(rho * rho + z * z), math.atan2(y, x), math.atan2(rho, z)])
+    """The ideal reading (d, theta, phi) of a world point from a tracker at ``pose`` (eq. 1 inverse)."""
+    return SPHERICAL.reading_from_point(pose.transformTo(np.asarray(point, float)))
 
 
 def spherical_factor(pose_key: int, target_key: int, *, range_m=None, azimuth_rad=None, zenith_rad=None,
@@ -143,6 +145,8 @@ def spherical_factor(pose_key: int, target_key: int, *, range_m=None, azimuth_ra
     has_range = present[0]
     all_rows = m == 3
     flip = np.array([1.0, 1.0, -1.0])
+    h_q = np.empty(3)  # the ideal reading and d(d, theta, phi)/dq at the current linearisation point
+    j = np.empty((3, 3))
 
     if not use_alignment:
         # the measured reading in front form, fixed
@@ -158,12 +162,8 @@ def spherical_factor(pose_key: int, target_key: int, *, range_m=None, azimuth_ra
             h_point = np.empty((3, 3), order="F")
             q = pose.transformTo(p, h_pose, h_point)
         x, y, zq = q.tolist()
-        rho2 = x * x + y * y
-        rho = math.sqrt(rho2)
-        r2 = rho2 + zq * zq
-        d = math.sqrt(r2)
-        theta = math.atan2(y, x)
-        phi = math.atan2(rho, zq)
+        reading_and_jacobian_into(x, y, zq, h_q, j)
+        d, theta, phi = h_q.tolist()
 
         if has_range:
             offset = values.atDouble(range_offset_key) if i_offset is not None else offset_const
@@ -186,21 +186,17 @@ def spherical_factor(pose_key: int, target_key: int, *, range_m=None, azimuth_ra
         if H is None:
             return e
 
-        # d(d, theta, phi)/dq
-        rr = r2 * rho
-        j = np.array([[x / d, y / d, zq / d],
-                      [-y / rho2, x / rho2, 0.0],
-                      [x * zq / rr, y * zq / rr, -rho / r2]])
         if use_alignment:
             dc_dr = leica_mirror.reading_jacobian(r_eval, z_az, z_ze, params)[:, 0] * flip if back else \
                 leica_mirror.reading_jacobian(r_eval, z_az, z_ze, params)[:, 0]
-            if not has_range:
-                j = j - np.outer(dc_dr, j[0])
+            jr = j - np.outer(dc_dr, j[0]) if not has_range else j
+        else:
+            jr = j
         if not all_rows:
-            j = j[rows]
+            jr = jr[rows]
         if fixed_pose is None:
-            H[0] = j @ h_pose
-        de_dp = j @ h_point
+            H[0] = jr @ h_pose
+        de_dp = jr @ h_point
         H[i_target] = de_dp @ dp_dx if is_state else de_dp
         if i_latency is not None:
             H[i_latency] = (de_dp @ dp_dl).reshape(m, 1)

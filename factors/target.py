@@ -1,11 +1,11 @@
 """How a factor reads the target's position from a ``Values``: a ``Point3`` key, or a
 kinematic state vector (``lt_graph.models.motion`` layout) seen with a latency.
 
-A reading stamped ``t`` sees the target where it was at ``t - L`` (Ulrich eq. 20, 31;
-``lt_graph.models.kinematic`` is the forward form ``x_k = x + v L + a L^2 / 2``), so from
+A reading stamped ``t`` sees the target where it was at ``t - L`` (Ulrich eq. 20, 31): from
 the state at the stamp the observed position is ``p - v L + a L^2 / 2`` (the acceleration
-term only where the model has an acceleration).  ``L`` is a scalar key (``double``) or a
-constant.
+term only where the model has an acceleration), with derivative ``-(v - a L)`` in ``L``:
+:func:`lt_graph.models.kinematic.observed_position` and ``observed_position_rate``.  ``L`` is
+a scalar key (``double``) or a constant.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lt_graph.models.kinematic import observed_position, observed_position_rate
 from lt_graph.models.motion import MODELS
 
 __all__ = ["TargetReader", "resolve_model"]
@@ -102,13 +103,8 @@ class TargetReader:
         def read_state_latency(values, jac):
             x = values.atVector(key)
             lat = values.atDouble(latency_key) if latency_key is not None else latency0
-            v = x[vs]
-            p = x[ps] - lat * v
-            rate = -v
-            if acs is not None:
-                a = x[acs]
-                p = p + (0.5 * lat * lat) * a
-                rate = rate + lat * a
+            a = x[acs] if acs is not None else None
+            p = observed_position(x[ps], x[vs], lat, a)
             if not jac:
                 return p, None, None
             d = np.zeros((3, n))
@@ -116,6 +112,6 @@ class TargetReader:
             d[np.arange(3), vel_cols] = -lat
             if acs is not None:
                 d[np.arange(3), acc_cols] = 0.5 * lat * lat
-            return p, d, rate
+            return p, d, observed_position_rate(x[vs], lat, a)
 
         return read_state_latency

@@ -1,7 +1,6 @@
 """Build the factor graph of a log and its scene: states, points, instrument unknowns, factors, priors.
 
-Issue [5/8], "the graph".  From a validated :class:`~lt_graph.io.log.Log` and
-:class:`~lt_graph.io.scene.Scene`:
+From a validated :class:`~lt_graph.types.Log` and :class:`~lt_graph.types.Scene`:
 
 * **Epochs**: one state per distinct time stamp of the kinematic rows (several
   trackers' readings at different times each get their own epoch), in the common
@@ -13,13 +12,16 @@ Issue [5/8], "the graph".  From a validated :class:`~lt_graph.io.log.Log` and
   holds the quantity fixed): each tracker's pose (the reference tracker's held at
   the world frame), latency, range offset (relative trackers), Leica alignment or
   gimbal-mirror parameters; planes.
-* **Factors**: one reading factor per row (spherical / Leica-style:
-  :func:`factors.spherical.spherical_factor`; gimbal-mirror:
-  :func:`factors.distance_sphere.gimbal_reading_factor`, or the distance sphere when
-  the angles are empty), a motion factor per interval by its mode
+* **Factors**: one reading factor per row, chosen by the tracker's instrument model
+  (:data:`READING_FACTORS`: spherical and Leica-style, :func:`factors.spherical.spherical_factor`;
+  gimbal-mirror, :func:`factors.distance_sphere.gimbal_reading_factor`, or the distance sphere
+  in a distance-only fit), a motion factor per interval by its mode
   (:func:`factors.switching.interval_factor`), point-on-plane factors for rows with a
   plane, priors from the scene, a weak prior on the first state.
 
+The parts are shared by the batch graph (:func:`build`: smooth and calibrate) and the replay,
+which adds the same factors batch by batch: :func:`scene_unknowns` (the scene's unknowns, their
+priors and each tracker's :class:`TrackerSetup`), :func:`reading_factor`, :func:`plane_factor`.
 :class:`ModelGraph` keeps what is needed to read the solution back by name.
 """
 
@@ -38,10 +40,9 @@ from factors.spherical import spherical_factor
 from factors.switching import DIMENSION, interval_factor, modes_with_switches
 
 from ..errors import InputError
-from ..io.log import Log
-from ..io.scene import Scene, TrackerSpec
-from ..models import gimbal_mirror, leica_mirror
-from ..models.readings import TrackerPose
+from ..models.instruments import GimbalMirror, InstrumentModel, LeicaMirror, Spherical
+from ..models.readings import TrackerPose, instrument_of, range_offset
+from ..types import Log, Scene, TrackerSpec
 from . import keys as K
 
 STATE_MODEL = "ct"  # the common 10-state layout of factors.switching
@@ -147,92 +148,133 @@ def fill_gaps(stamps: np.ndarray, gap_epoch_s: float) -> np.ndarray:
     return np.append(start + fraction * np.repeat(dt, pieces), stamps[-1])
 
 
-def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_modes: Sequence[str] | None,
-          motion: MotionSettings | None, initial_points: dict[int, np.ndarray] | None = None,
-          robust: str | None = None, robust_k: float | None = None,
-          initial_state_sigmas: np.ndarray | None = None, angles: bool = True,
+@dataclass
+class TrackerSetup:
+    """One tracker as the reading factors take it: each quantity a key (an unknown) or a fixed value.
+
+    ``parameters`` is the instrument's alignment vector (Leica alignment, gimbal mirror), ``None`` for a
+    model without one; ``range_offset_m`` the beam-length offset added to its range readings.
+    """
+
+    tracker: TrackerSpec
+    pose: object  # a key, or the fixed gtsam.Pose3 itself
+    latency_key: int | None = None
+    latency_s: float = 0.0
+    offset_key: int | None = None
+    range_offset_m: float = 0.0
+    parameters_key: int | None = None
+    parameters: np.ndarray | None = None
+
+    @property
+    def instrument(self) -> InstrumentModel:
+        return instrument_of(self.tracker)
+
+
+@dataclass
+class SceneUnknowns:
+    """The scene's unknowns with their initial values and prior factors, and each tracker's and plane's set-up."""
+
+    priors: gtsam.NonlinearFactorGraph
+    initial: gtsam.Values
+    unknowns: list[Unknown]
+    trackers: list[TrackerSetup]  # in scene order
+    plane_keys: list[int | None]  # in scene order; None: the plane is known
+
+    def tracker(self, tracker_id: str) -> TrackerSetup:
+        return next(t for t in self.trackers if t.tracker.id == tracker_id)
+
+
+_PARAMETER_KEYS = {"alignment": K.alignment, "mirror": K.mirror}
+
+
+def scene_unknowns(scene: Scene, noise_values: gtsam.Values | None = None) -> SceneUnknowns:
+    """Every unknown the scene declares (a ``*_sigma``), its initial value and prior; fixed quantities as values.
+
+    Tracker poses (the reference tracker's and any without a pose sigma are held fixed: the factors
+    take the pose itself), latencies, range offsets of relative trackers, the instrument's alignment
+    vector (components without a sigma held by a :data:`FIXED_SIGMA` prior), planes.
+    ``noise_values``: estimated mirror parameters and beam-length offsets (a solution) at which the
+    gimbal-mirror readings' noise ``J S J^T`` is evaluated instead of the scene's guesses (the
+    priors stay the scene's).
+    """
+    priors = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    unknowns: list[Unknown] = []
+    setups: list[TrackerSetup] = []
+    for i, tracker in enumerate(scene.trackers):
+        model = instrument_of(tracker)
+        pose0 = scene_pose(tracker)
+        setup = TrackerSetup(tracker, pose0, latency_s=float(tracker.latency_s), range_offset_m=range_offset(tracker))
+        if not (tracker.reference or (tracker.position_sigma_m is None and tracker.rotation_sigma_rad is None)):
+            setup.pose = K.pose(i)
+            values.insert(setup.pose, pose0)
+            rotation_sigma = tracker.rotation_sigma_rad if tracker.rotation_sigma_rad is not None else FIXED_SIGMA
+            position_sigma = tracker.position_sigma_m if tracker.position_sigma_m is not None else FIXED_SIGMA
+            priors.add(gtsam.PriorFactorPose3(setup.pose, pose0, gtsam.noiseModel.Diagonal.Sigmas(
+                np.array([rotation_sigma] * 3 + [position_sigma] * 3))))
+            unknowns.append(Unknown(tracker.id, "pose", setup.pose))
+        if tracker.latency_sigma_s is not None:
+            setup.latency_key = K.latency(i)
+            values.insert(K.latency(i), float(tracker.latency_s))
+            priors.add(gtsam.PriorFactorDouble(K.latency(i), float(tracker.latency_s),
+                                               gtsam.noiseModel.Isotropic.Sigma(1, tracker.latency_sigma_s)))
+            unknowns.append(Unknown(tracker.id, "latency", K.latency(i)))
+        if tracker.range_kind == "relative" and tracker.range_offset_sigma_m is not None:
+            setup.offset_key = K.offset(i)
+            values.insert(K.offset(i), float(tracker.range_offset_m))
+            priors.add(gtsam.PriorFactorDouble(K.offset(i), float(tracker.range_offset_m),
+                                               gtsam.noiseModel.Isotropic.Sigma(1, tracker.range_offset_sigma_m)))
+            unknowns.append(Unknown(tracker.id, "range_offset", K.offset(i)))
+        if model.parameter_kind is not None:
+            vector = model.parameter_vector(tracker.alignment)
+            setup.parameters = vector
+            if tracker.alignment_sigma:
+                key = _PARAMETER_KEYS[model.parameter_kind](i)
+                sigma, names = _vector_prior(vector, model.parameter_names, tracker.alignment_sigma)
+                setup.parameters_key = key
+                values.insert(key, vector)
+                priors.add(gtsam.PriorFactorVector(key, vector, gtsam.noiseModel.Diagonal.Sigmas(sigma)))
+                unknowns.append(Unknown(tracker.id, model.parameter_kind, key, names, model.parameter_names))
+        if noise_values is not None and isinstance(model, GimbalMirror):  # the reading noise at an estimate
+            if setup.offset_key is not None and noise_values.exists(setup.offset_key):
+                setup.range_offset_m = noise_values.atDouble(setup.offset_key)
+            if setup.parameters_key is not None and noise_values.exists(setup.parameters_key):
+                setup.parameters = noise_values.atVector(setup.parameters_key)
+        setups.append(setup)
+
+    plane_keys: list[int | None] = []
+    for j, plane in enumerate(scene.planes):
+        if plane.normal_sigma_rad is None and plane.offset_sigma_m is None:
+            plane_keys.append(None)
+            continue
+        key = K.plane(j)
+        values.insert(key, plane_from_scene(plane.normal, plane.offset_m))
+        priors.add(plane_prior_factor(key, plane.normal, plane.offset_m, plane.normal_sigma_rad or FIXED_SIGMA,
+                                      plane.offset_sigma_m or FIXED_SIGMA))
+        unknowns.append(Unknown(plane.id, "plane", key))
+        plane_keys.append(key)
+    return SceneUnknowns(priors, values, unknowns, setups, plane_keys)
+
+
+def build(log: Log, scene: Scene, initial_states: np.ndarray | None = None,
+          interval_modes: Sequence[str] | None = None, motion: MotionSettings | None = None,
+          initial_points: dict[int, np.ndarray] | None = None, *, robust: str | None = None,
+          robust_k: float | None = None, initial_state_sigmas: np.ndarray | None = None, angles: bool = True,
           gap_epoch_s: float | None = None, noise_values: gtsam.Values | None = None) -> ModelGraph:
-    """The whole graph; ``initial_states`` (n_epochs, 10) and ``interval_modes`` (n_epochs - 1) for kinematic logs.
+    """The whole graph; ``initial_states`` (n_epochs, 10), ``interval_modes`` (n_epochs - 1) and ``motion``
+    for kinematic logs, ``initial_points`` (point index -> (3,)) for static points (default: the origin).
 
     ``angles=False``: distance-only readings (Zhuang section 3.2): the angles are no measurements;
     a gimbal-mirror tracker's angles still place the beam on its mirror (the distance sphere, eq. 21).
     ``gap_epoch_s``: epochs without readings inside longer intervals (:func:`epochs_of`); ``initial_states``
     then has one row per epoch of ``epochs_of(log, gap_epoch_s)``.
-    ``noise_values``: estimated mirror parameters and beam-length offsets (a solution of this graph) at which
-    the gimbal-mirror readings' noise ``J S J^T`` is evaluated, instead of the scene's guesses (the priors stay
-    the scene's).
+    ``noise_values``: see :func:`scene_unknowns`.
     """
+    parts = scene_unknowns(scene, noise_values)
     graph = gtsam.NonlinearFactorGraph()
-    values = gtsam.Values()
-    unknowns: list[Unknown] = []
-    priors: list[int] = []
-
-    def add_prior(factor) -> None:
-        priors.append(graph.size())
-        graph.add(factor)
-
-    # ---------------------------------------------------------------- trackers
-    tracker_setup = []
-    for i, tracker in enumerate(scene.trackers):
-        pose0 = scene_pose(tracker)
-        if tracker.reference or (tracker.position_sigma_m is None and tracker.rotation_sigma_rad is None):
-            pose_key = pose0  # held fixed: the factors take the pose itself, no variable
-        else:
-            pose_key = K.pose(i)
-            values.insert(pose_key, pose0)
-            rotation_sigma = tracker.rotation_sigma_rad if tracker.rotation_sigma_rad is not None else FIXED_SIGMA
-            position_sigma = tracker.position_sigma_m if tracker.position_sigma_m is not None else FIXED_SIGMA
-            add_prior(gtsam.PriorFactorPose3(pose_key, pose0, gtsam.noiseModel.Diagonal.Sigmas(
-                np.array([rotation_sigma] * 3 + [position_sigma] * 3))))
-            unknowns.append(Unknown(tracker.id, "pose", pose_key))
-        setup = {"pose": pose_key, "latency_key": None, "latency": tracker.latency_s, "offset_key": None,
-                 "offset": tracker.range_offset_m, "alignment_key": None, "alignment": None, "mirror_key": None,
-                 "mirror": None}
-        if tracker.latency_sigma_s is not None:
-            setup["latency_key"] = K.latency(i)
-            values.insert(K.latency(i), float(tracker.latency_s))
-            add_prior(gtsam.PriorFactorDouble(K.latency(i), float(tracker.latency_s),
-                                              gtsam.noiseModel.Isotropic.Sigma(1, tracker.latency_sigma_s)))
-            unknowns.append(Unknown(tracker.id, "latency", K.latency(i)))
-        if tracker.range_kind == "relative" and tracker.range_offset_sigma_m is not None:
-            setup["offset_key"] = K.offset(i)
-            values.insert(K.offset(i), float(tracker.range_offset_m))
-            add_prior(gtsam.PriorFactorDouble(K.offset(i), float(tracker.range_offset_m),
-                                              gtsam.noiseModel.Isotropic.Sigma(1, tracker.range_offset_sigma_m)))
-            unknowns.append(Unknown(tracker.id, "range_offset", K.offset(i)))
-        vector_models = {"leica-mirror": ("alignment", K.alignment(i), leica_mirror.parameter_vector,
-                                          leica_mirror.PARAMETER_NAMES),
-                         "gimbal-mirror": ("mirror", K.mirror(i), gimbal_mirror.params_from_dict,
-                                           gimbal_mirror.PARAMETER_NAMES)}
-        if tracker.model in vector_models:
-            kind, key, to_vector, all_names = vector_models[tracker.model]
-            vector = to_vector(tracker.alignment)
-            setup[kind] = vector
-            if tracker.alignment_sigma:
-                sigma, names = _vector_prior(vector, all_names, tracker.alignment_sigma)
-                setup[f"{kind}_key"] = key
-                values.insert(key, vector)
-                add_prior(gtsam.PriorFactorVector(key, vector, gtsam.noiseModel.Diagonal.Sigmas(sigma)))
-                unknowns.append(Unknown(tracker.id, kind, key, names, all_names))
-        if noise_values is not None and tracker.model == "gimbal-mirror":  # the reading noise at an estimate
-            for name, key in (("offset", setup["offset_key"]), ("mirror", setup["mirror_key"])):
-                if key is not None and noise_values.exists(key):
-                    setup[name] = noise_values.atDouble(key) if name == "offset" else noise_values.atVector(key)
-        tracker_setup.append(setup)
-
-    # ---------------------------------------------------------------- planes
-    plane_setup = []
-    for j, plane in enumerate(scene.planes):
-        estimated = plane.normal_sigma_rad is not None or plane.offset_sigma_m is not None
-        if estimated:
-            key = K.plane(j)
-            values.insert(key, plane_from_scene(plane.normal, plane.offset_m))
-            add_prior(plane_prior_factor(key, plane.normal, plane.offset_m, plane.normal_sigma_rad or FIXED_SIGMA,
-                                         plane.offset_sigma_m or FIXED_SIGMA))
-            unknowns.append(Unknown(plane.id, "plane", key))
-            plane_setup.append(key)
-        else:
-            plane_setup.append(None)
+    graph.push_back(parts.priors)
+    values = parts.initial
+    priors = list(range(graph.size()))
 
     # ---------------------------------------------------------------- epochs and motion
     times, epoch = epochs_of(log, gap_epoch_s)
@@ -245,7 +287,8 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
         for k, key in enumerate(epoch_keys):
             values.insert(key, np.asarray(initial_states[k], float))
         sigma0 = initial_state_sigmas if initial_state_sigmas is not None else first_state_sigmas()
-        add_prior(gtsam.PriorFactorVector(epoch_keys[0], np.asarray(initial_states[0], float),
+        priors.append(graph.size())
+        graph.add(gtsam.PriorFactorVector(epoch_keys[0], np.asarray(initial_states[0], float),
                                           gtsam.noiseModel.Diagonal.Sigmas(sigma0)))
         if len(modes) != len(times) - 1:
             raise ValueError("one mode per interval")
@@ -267,22 +310,21 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
     reading_indices, reading_rows = [], []
     ranges, azimuths, zeniths = log.range_m.tolist(), log.azimuth_rad.tolist(), log.zenith_rad.tolist()
     tracker_of, point_of, epoch_of, face_of = log.tracker.tolist(), log.point.tolist(), epoch.tolist(), log.face.tolist()
-    trackers = [scene.tracker(tid) for tid in log.tracker_ids]
-    setups = [tracker_setup[scene.tracker_ids.index(tid)] for tid in log.tracker_ids]
+    setups = [parts.tracker(tid) for tid in log.tracker_ids]
     for row in range(len(log)):
-        tracker, setup = trackers[tracker_of[row]], setups[tracker_of[row]]
+        setup = setups[tracker_of[row]]
         if point_of[row] >= 0:
             target_key, model = point_keys[point_of[row]], None
         else:
             target_key, model = epoch_keys[epoch_of[row]], STATE_MODEL
         r, h, v = ranges[row], azimuths[row], zeniths[row]
-        if tracker.model == "gimbal-mirror":
-            if math.isnan(h) or math.isnan(v):  # eq. (21): the joint angles place the beam on the mirror
-                raise InputError(log.source or "log", f"tracker {tracker.id} is a gimbal-mirror tracker: its readings "
-                                 "need both joint angles (they place the beam on the mirror, Zhuang eq. 21); use "
-                                 "--measurements distance to leave them out of the fit",
-                                 int(log.line[row]) if log.line is not None else None)
-        factor = reading_factor(tracker, setup, target_key, model, r, h, v, face_of[row], robust, robust_k, angles)
+        if setup.instrument.range_needs_angles and (math.isnan(h) or math.isnan(v)):
+            raise InputError(log.source or "log", f"tracker {setup.tracker.id} is a {setup.instrument.name} tracker: "
+                             "its readings need both joint angles (they place the beam on the mirror, Zhuang eq. 21); "
+                             "use --measurements distance to leave them out of the fit",
+                             int(log.line[row]) if log.line is not None else None)
+        factor = reading_factor(setup, target_key, model, r, h, v, face_of[row], robust=robust, robust_k=robust_k,
+                                angles=angles)
         reading_indices.append(graph.size())
         reading_rows.append(row)
         graph.add(factor)
@@ -290,30 +332,39 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None, interval_mo
     # ---------------------------------------------------------------- planes' points
     for j in np.unique(log.point[(log.point >= 0) & (log.plane >= 0)]):
         plane_index = int(log.plane[np.flatnonzero(log.point == j)[0]])
-        plane = scene.plane(log.plane_ids[plane_index])
-        key = plane_setup[scene.plane_ids.index(plane.id)]
-        if key is None:
-            factor = point_on_plane_factor(point_keys[int(j)], normal=plane.normal, offset_m=plane.offset_m,
-                                           roughness_m=plane.roughness_m)
-        else:
-            factor = point_on_plane_factor(point_keys[int(j)], plane_key=key, roughness_m=plane.roughness_m)
-        graph.add(factor)
+        graph.add(plane_factor(scene, parts, log.plane_ids[plane_index], point_keys[int(j)]))
 
-    return ModelGraph(graph, values, times, epoch_keys, modes, point_keys, unknowns, np.array(reading_indices, int),
-                      np.array(reading_rows, int), np.array(motion_indices, int), np.array(priors, int))
+    return ModelGraph(graph, values, times, epoch_keys, modes, point_keys, parts.unknowns,
+                      np.array(reading_indices, int), np.array(reading_rows, int), np.array(motion_indices, int),
+                      np.array(priors, int))
 
 
-def reading_factor(tracker: TrackerSpec, setup: dict, target_key: int, state_model: str | None, r: float, h: float,
-                   v: float, face: int, robust: str | None = None, robust_k: float | None = None, angles: bool = True,
+def plane_factor(scene: Scene, parts: SceneUnknowns, plane_id: str, point_key: int):
+    """The point-on-plane factor of a static point on the scene's plane ``plane_id`` (known or an unknown)."""
+    plane = scene.plane(plane_id)
+    key = parts.plane_keys[scene.plane_ids.index(plane_id)]
+    if key is None:
+        return point_on_plane_factor(point_key, normal=plane.normal, offset_m=plane.offset_m,
+                                     roughness_m=plane.roughness_m)
+    return point_on_plane_factor(point_key, plane_key=key, roughness_m=plane.roughness_m)
+
+
+def reading_factor(setup: TrackerSetup, target_key: int, state_model: str | None, r: float, h: float, v: float,
+                   face: int, *, robust: str | None = None, robust_k: float | None = None, angles: bool = True,
                    noise: gtsam.noiseModel.Base | None = None):
-    """The factor of one reading row on a state (``state_model``) or a static point (None).
+    """The factor of one reading row on a state (``state_model``) or a static point (None), by the tracker's
+    instrument model (:data:`READING_FACTORS`).
 
-    ``setup``: the tracker's keys or fixed values as :func:`build` lays them out (pose, latency, offset,
-    alignment, mirror).  ``noise``: the spherical reading's noise model when the caller keeps one per
-    pattern of present components (the replay does); by default made from the tracker's sigmas.
+    ``noise``: the spherical reading's noise model when the caller keeps one per pattern of present
+    components (the replay does); by default made from the tracker's sigmas.
     """
-    if tracker.model == "gimbal-mirror":
-        return _gimbal_factor(tracker, setup, target_key, state_model, r, h, v, robust, robust_k, angles)
+    make = READING_FACTORS[type(setup.instrument)]
+    return make(setup, target_key, state_model, r, h, v, face, robust, robust_k, angles, noise)
+
+
+def _spherical_reading_factor(setup, target_key, state_model, r, h, v, face, robust, robust_k, angles, noise):
+    """Spherical and Leica-style readings: :func:`factors.spherical.spherical_factor` (residual in reading space)."""
+    tracker = setup.tracker
     if not angles:
         h = v = math.nan
     present = [not math.isnan(c) for c in (r, h, v)]
@@ -321,13 +372,34 @@ def reading_factor(tracker: TrackerSpec, setup: dict, target_key: int, state_mod
         sigmas = tracker.measurement_sigmas[np.asarray(present)]
         noise = robust_noise(gtsam.noiseModel.Diagonal.Sigmas(sigmas), robust, robust_k)
     return spherical_factor(
-        setup["pose"], target_key, range_m=r, azimuth_rad=h, zenith_rad=v,
+        setup.pose, target_key, range_m=r, azimuth_rad=h, zenith_rad=v,
         sigmas=None if noise is not None else tracker.measurement_sigmas, noise=noise, state_model=state_model,
-        latency_key=setup["latency_key"] if state_model else None, latency_s=setup["latency"] if state_model else 0.0,
-        range_offset_key=setup["offset_key"] if present[0] else None,
-        range_offset_m=setup["offset"] if tracker.range_kind == "relative" else 0.0,
-        alignment_key=setup["alignment_key"], alignment=None if setup["alignment_key"] else setup["alignment"],
-        face=face)
+        latency_key=setup.latency_key if state_model else None, latency_s=setup.latency_s if state_model else 0.0,
+        range_offset_key=setup.offset_key if present[0] else None, range_offset_m=setup.range_offset_m,
+        alignment_key=setup.parameters_key,
+        alignment=None if setup.parameters_key is not None else setup.parameters, face=face)
+
+
+def _gimbal_reading_factor(setup, target_key, state_model, r, h, v, face, robust, robust_k, angles, noise):
+    """Gimbal-mirror readings (Zhuang eq. 10, 14; the distance sphere of eq. 21 in a distance-only fit)."""
+    tracker = setup.tracker
+    if not angles:
+        noise = gtsam.noiseModel.Isotropic.Sigma(1, tracker.sigma_range_m)
+        return distance_sphere_factor(setup.pose, target_key, r, h, v, noise=robust_noise(noise, robust, robust_k),
+                                      offset_key=setup.offset_key, beam_length_offset_m=setup.range_offset_m,
+                                      mirror_key=setup.parameters_key,
+                                      mirror_params=None if setup.parameters_key is not None else setup.parameters,
+                                      state_model=state_model)
+    noise = gimbal_reading_noise(r, h, v, tracker.measurement_sigmas, setup.parameters, setup.range_offset_m)
+    return gimbal_reading_factor(setup.pose, target_key, r, h, v, noise=robust_noise(noise, robust, robust_k),
+                                 offset_key=setup.offset_key, beam_length_offset_m=setup.range_offset_m,
+                                 mirror_key=setup.parameters_key, mirror_params=setup.parameters,
+                                 state_model=state_model)
+
+
+READING_FACTORS = {Spherical: _spherical_reading_factor, LeicaMirror: _spherical_reading_factor,
+                   GimbalMirror: _gimbal_reading_factor}
+"""The reading factor of each instrument model, by its type."""
 
 
 def with_modes(model: ModelGraph, interval_modes: Sequence[str], motion: MotionSettings) -> ModelGraph:
@@ -356,27 +428,11 @@ def with_modes(model: ModelGraph, interval_modes: Sequence[str], motion: MotionS
                       model.prior_factors)
 
 
-def _gimbal_factor(tracker, setup, target_key, model, r, h, v, robust, robust_k, angles=True):
-    offset_key = setup["offset_key"]
-    if not angles:
-        noise = gtsam.noiseModel.Isotropic.Sigma(1, tracker.sigma_range_m)
-        return distance_sphere_factor(setup["pose"], target_key, r, h, v, noise=robust_noise(noise, robust, robust_k),
-                                      offset_key=offset_key, beam_length_offset_m=setup["offset"],
-                                      mirror_key=setup["mirror_key"],
-                                      mirror_params=None if setup["mirror_key"] else setup["mirror"],
-                                      state_model=model)
-    noise = gimbal_reading_noise(r, h, v, tracker.measurement_sigmas, setup["mirror"], setup["offset"])
-    return gimbal_reading_factor(setup["pose"], target_key, r, h, v, noise=robust_noise(noise, robust, robust_k),
-                                 offset_key=offset_key,
-                                 beam_length_offset_m=setup["offset"], mirror_key=setup["mirror_key"],
-                                 mirror_params=setup["mirror"], state_model=model)
-
-
 def gimbal_noise_varies(model: ModelGraph, scene: Scene) -> bool:
     """Whether a gimbal-mirror tracker's mirror parameters or beam-length offset are unknowns of ``model``: its
     readings' noise ``J S J^T`` then depends on them, and a solution's values give it better than the scene's
     guesses (``build(noise_values=...)``)."""
-    gimbal = {t.id for t in scene.trackers if t.model == "gimbal-mirror"}
+    gimbal = {t.id for t in scene.trackers if isinstance(instrument_of(t), GimbalMirror)}
     return any(u.owner in gimbal and u.kind in ("mirror", "range_offset") for u in model.unknowns)
 
 

@@ -1,6 +1,6 @@
 """The joint batch smoother: the 4D path and every unknown instrument quantity in one graph.
 
-Issue [5/8].  Steps of :func:`smooth`:
+Steps of :func:`smooth`:
 
 1. **Initial values** from the IMM front end (:func:`lt_graph.imm.run_filter`, method
    ``imm``): positions and velocities at every epoch, accelerations from the filter's
@@ -16,19 +16,15 @@ Issue [5/8].  Steps of :func:`smooth`:
      chain as transition cost, the most probable sequence by the Viterbi
      algorithm, and the graph solved again with it (``passes`` times).
 
-   Measured on the cube scenario (``scripts/smoother_montecarlo.py --runs 20``, session 1, CT's jerk
-   density floored at CA's = 10): both about 8 um RMSE (0.58x the IMM filter's); ``imm`` mean sigma
-   0.53x the filter's, ANEES over the seeds 3.02, 83 % of epochs inside the 95 % band, latency errors of
-   1.79 sigma rms (biased, -1.46 sigma mean: the IMM's mode changes lag the true ones and the latency
-   absorbs the lag), 21 s per run; ``viterbi`` 0.57x, ANEES 2.69, 89 % of epochs inside the band,
-   latency errors of 1.19 sigma rms, 50 s.  ``viterbi`` is the default: its uncertainties are the more
-   honest ones.  With the jerk floor at 40 (``SmootherOptions.jerk_psd_floor``, the default since
-   session 2), ``viterbi`` over the same 20 seeds: sigma 0.628x and RMSE 0.625x the filter's, ANEES 2.61
-   (band [2.02, 4.17]), 88 % of epochs inside the band, latency errors 1.11 sigma rms; corner
-   overshoot (max |e| / sqrt(trace P) within 0.3 s of a true model change) above 3 at 2 of 1,440 changes
-   (max 3.37), the IMM filter's at 280 (max 4.50).
+   ``viterbi`` is the default, for the honesty of the stated uncertainty: the IMM's mode changes
+   (eq. 13-15) lag the true ones, and with the ``imm`` modes a tracker's latency absorbs that lag
+   (a biased latency, a path sigma too small for its error); modes re-estimated from the smoothed
+   states follow the true changes more closely, so the smoother's ANEES over Monte Carlo seeds
+   (``scripts/smoother_montecarlo.py``) and its latency errors come nearer their chi-square
+   expectations, at the cost of ``passes`` further solves.  Both strategies give about the same
+   RMSE.  Figures: ``docs/history.md``.
 
-   With ``gap_epoch_s`` (issue [8/8], beam breaks) an interval between stamps longer than
+   With ``gap_epoch_s`` (beam breaks) an interval between stamps longer than
    that gets epochs without readings (:func:`lt_graph.graph.build.fill_gaps`): their initial
    states lie on the chord between the observed epochs around them (:func:`bridge_gaps`) and
    every interval touching them is CA, in both strategies (:func:`gap_modes`).
@@ -37,9 +33,9 @@ Issue [5/8].  Steps of :func:`smooth`:
    that stretch's mode (:func:`widen_manoeuvres`): both place a mode change a few epochs late or early
    (a commanded acceleration step is only a few um of path in its first milliseconds), and CV's
    density (1e-4) then holds the path to a constant velocity while it already accelerates, with a
-   sigma far below the error.  Measured (``smooth`` on 4 twotrackers seeds, 0.15 of the path):
-   mean NEES over 3.00 - 3.01 s (the motion onset) 17.6 without, 3.4 with the margin; within 15 ms of
-   the later mode changes 4.0 and 2.8; the whole path's ANEES 2.53 and 2.45 (d = 3).
+   sigma far below the error: the NEES peaks at the motion onset and at the mode changes.  The
+   margin gives the stretch's mode to those few epochs; where the path does not yet accelerate, a CA
+   factor over a few epochs only widens their sigma a little.  Figures: ``docs/history.md``.
 
 3. **Solve** with the Python-driven Levenberg-Marquardt of :mod:`lt_graph.graph.solver`.
 4. **Marginals**: the 3x3 position covariance of every epoch and the joint
@@ -86,8 +82,9 @@ class SmootherOptions:
     psd: dict | None = None  # overrides of the scene's [motion] psd
     # floor of CA's (and so CT's) jerk density in the smoother [m^2/s^5].  A commanded acceleration starts and
     # stops within a millisecond; a white-jerk model with the filter's tuning (10 on the cube) resists such a
-    # step over tens of epochs and biases the corners.  Measured on datasets/cube: 10 -> largest corner
-    # |e| / sigma 3.14 (4 of 72 changes above 3); 40 -> 2.44 (none above 3), RMSE 8.2 -> 8.9 um (the IMM's 14.3).
+    # step over tens of epochs and biases the corners.  40 keeps every corner of datasets/cube within the
+    # 3-sigma overshoot bound (lt_graph.imm.metrics.corner_overshoot_sigmas) at a small cost in RMSE, still
+    # well below the IMM's (figures: docs/history.md).
     jerk_psd_floor: float = 40.0
     turn_rate_psd: float = 25.0
     sigma_idle: float = 1.0
@@ -156,10 +153,12 @@ def gap_modes(modes: list[str], observed: np.ndarray, models) -> list[str]:
     """``modes`` with every interval that touches an epoch without readings set to CA (CV without CA).
 
     Inside a beam break nothing tells the modes apart; the most permissive linear model
-    keeps the bridge convex (CT's turn rate is free there and its factor nonlinear: measured,
-    a 2 s gap under the IMM's CT gave states of 10 to 170 m/s and sigmas of 3 to 6 m) and its
-    sigma honest (CV's density, 1e-4, bridges a 2 s gap with a sigma of millimetres; the
-    cube's target turns a corner in such a gap, and the CA bridge was up to 186 mm off it).
+    keeps the bridge convex and its sigma honest.  CT would not: its turn rate is free there
+    and its factor nonlinear, so a long bridge can diverge (speeds and sigmas far beyond the
+    target's).  CV would not either: its small density holds a long bridge to a straight line
+    with a sigma far below its error when the target turns a corner inside the gap.  CA's
+    white jerk lets the bridge bend with a sigma that grows with the gap.  Figures:
+    ``docs/history.md``.
     """
     fill = "ca" if "ca" in models else "cv" if "cv" in models else None
     if fill is None:
@@ -197,8 +196,9 @@ def bridge_gaps(times: np.ndarray, states: np.ndarray, observed: np.ndarray) -> 
     The filter's path says nothing useful inside a beam break (it predicts, then its first
     update after a long one can land far off): the positions are interpolated linearly
     between the bracketing observed epochs, the velocity is the chord's, acceleration and
-    turn rate zero (the CT factor is nonlinear in them; measured: the filter's values left
-    Levenberg-Marquardt in a minimum with 1e5 m/s and 7e3 rad/s states in a 2 s gap).
+    turn rate zero (the CT factor is nonlinear in them: from the filter's values inside a
+    long gap Levenberg-Marquardt can settle in a spurious minimum with absurd speeds and turn
+    rates; figures: ``docs/history.md``).
     """
     out = states.copy()
     layout = MODELS["ct"]
@@ -264,9 +264,9 @@ def motion_settings(scene: Scene, options: SmootherOptions) -> MotionSettings | 
     for name in MODE_NAMES:
         psd.setdefault(name, psd.get("ca", 1.0))
     # a CT stretch of the smoother carries the speed ramps at an arc's ends (a tangential acceleration the
-    # turn model does not have): its jerk density is at least CA's.  Measured on the cube (0.75 of the run):
-    # with the scene's 1e-2 the modes' fit breaks at the arcs' ends (ANEES 5.9, latency 3 sigma off its
-    # truth); with CA's 10, ANEES 2.5, RMSE 8.1 um against the IMM's 14.3 um.
+    # turn model does not have): its jerk density is at least CA's.  With the scene's smaller CT density the
+    # modes' fit breaks at the arcs' ends (the path's ANEES far above 3, the latency pulled off its truth);
+    # at CA's it holds (figures: docs/history.md).
     psd["ca"] = max(psd["ca"], options.jerk_psd_floor)
     psd["ct"] = max(psd["ct"], psd["ca"])
     psd.update(options.psd or {})
@@ -313,7 +313,8 @@ def _reweighed(model: ModelGraph, log: Log, scene: Scene, values: gtsam.Values, 
     states = np.array([values.atVector(k) for k in model.epoch_keys]) if model.epoch_keys else None
     points = {j: np.asarray(values.atPoint3(key), float) for j, key in model.point_keys.items()}
     return build(log, scene, states, model.interval_modes if model.epoch_keys else None, motion, points,
-                 options.robust, options.robust_k, gap_epoch_s=options.gap_epoch_s, noise_values=values)
+                 robust=options.robust, robust_k=options.robust_k, gap_epoch_s=options.gap_epoch_s,
+                 noise_values=values)
 
 
 def _solve(model: ModelGraph, values: gtsam.Values, options: SmootherOptions) -> SolverResult:
@@ -360,7 +361,7 @@ def prepare(log: Log, scene: Scene, options: SmootherOptions, seconds: dict | No
     points = initial_points(log, scene)
     start = time.perf_counter()
     _say(options, f"building the graph ({len(log)} readings)")
-    model = build(log, scene, states, modes, motion, points, options.robust, options.robust_k,
+    model = build(log, scene, states, modes, motion, points, robust=options.robust, robust_k=options.robust_k,
                   gap_epoch_s=options.gap_epoch_s)
     seconds["build"] = time.perf_counter() - start
     return model, motion, filtered, points

@@ -25,8 +25,11 @@ azimuth component is wrapped to (-pi, pi].  A reading with empty cells updates w
 components it has (:meth:`TrackerReading.predict` returns all three; the IMM selects).
 
 :func:`tracker_reading_into` is the compiled kernel of one filter state (numba; the IMM
-step calls it); :meth:`TrackerReading.predict` and :func:`reading_and_jacobian` are its
-numpy front ends.
+step calls it, once per model per reading): the compiled copy of
+:func:`lt_graph.models.kinematic.observed_position`, the spherical model
+(:func:`lt_graph.models.spherical.reading_and_jacobian_into`) and
+:func:`lt_graph.models.kinematic.reading_covariance`, held equal to them by a test.
+:meth:`TrackerReading.predict` is its numpy front end.
 
 Also here: the manufacturer's kinematic approximation (Ulrich section V, ref. [25]):
 an isotropic point covariance with ``sqrt(trace) = 20 um/m x range``
@@ -42,9 +45,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..io.scene import TrackerSpec
-from ..models.readings import TrackerPose, absolute_range, local_points
-from ..models.spherical import point_from_reading, reading_from_point
+from ..models.instruments import Spherical
+from ..models.kinematic import observed_position
+from ..models.readings import TrackerPose, absolute_range, instrument_of, local_points
+from ..models.spherical import point_from_reading, reading_and_jacobian_into, reading_from_point
+from ..types import TrackerSpec
 from .mixing import CommonLayout
 
 __all__ = ["TrackerReading", "PointMeasurement", "LinearMeasurement", "specification_covariance",
@@ -110,56 +115,14 @@ class TrackerReading:
         def h(points: np.ndarray) -> np.ndarray:
             target = points[:, pos]
             if L != 0.0:
-                target = target - L * points[:, vel]
-                if _nonempty(acc):
-                    target = target + (0.5 * L * L) * points[:, acc]
+                target = observed_position(target, points[:, vel], np.full(len(points), L),
+                                           points[:, acc] if _nonempty(acc) else None)
             local = target - self.position
             if not identity:
                 local = local @ self.rotation
             return np.stack(reading_from_point(local), axis=-1)
 
         return h
-
-
-@njit(cache=True)
-def reading_and_jacobian_into(x, y, zc, z, J):
-    """Eq. (1) inverse and its Jacobian at the tracker-frame point ``(x, y, zc)`` into ``z`` (3,), ``J`` (3, 3).
-
-    The same values as :func:`~lt_graph.models.spherical.reading_from_point` and
-    :func:`~lt_graph.models.spherical.reading_jacobian` (tested), sharing the intermediate terms.
-    """
-    rho2 = x * x + y * y
-    r2 = rho2 + zc * zc
-    rng = math.sqrt(r2)
-    rho = math.sqrt(rho2)
-    z[0] = rng
-    z[1] = math.atan2(y, x)
-    z[2] = math.atan2(rho, zc)
-    J[0, 0] = x / rng
-    J[0, 1] = y / rng
-    J[0, 2] = zc / rng
-    inv_rho2 = 1.0 / rho2
-    J[1, 0] = -y * inv_rho2
-    J[1, 1] = x * inv_rho2
-    J[1, 2] = 0.0
-    f = zc / (r2 * rho)
-    J[2, 0] = x * f
-    J[2, 1] = y * f
-    J[2, 2] = -rho / r2
-
-
-@njit(cache=True)
-def _reading_rows(local, z, J):
-    for k in range(local.shape[0]):
-        reading_and_jacobian_into(local[k, 0], local[k, 1], local[k, 2], z[k], J[k])
-
-
-def reading_and_jacobian(local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`reading_and_jacobian_into` for points (r, 3) in the tracker frame: ``(z (r, 3), J (r, 3, 3))``."""
-    local = np.array(local, float, order="C", ndmin=2)
-    z, J = np.empty_like(local), np.empty((len(local), 3, 3))
-    _reading_rows(local, z, J)
-    return z, J
 
 
 @njit(cache=True)
@@ -357,7 +320,7 @@ def readings_of(log, scene, poses: dict | None = None) -> Readings:
         mine = tracker_index == k
         pose = (poses or {}).get(tracker_id)
         trackers.append(TrackerReading.of(spec, pose))
-        if spec.model == "spherical":
+        if isinstance(instrument_of(spec), Spherical):
             z[mine, 0] = absolute_range(z[mine, 0], spec)
             continue
         complete = mine & np.isfinite(z).all(1)

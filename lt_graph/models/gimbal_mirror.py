@@ -44,10 +44,10 @@ Changed from the reconstruction in models-reference.md section 6: there the beam
 through a fixed p0 and c was a point of the mirror plane, which leaves Q (and so
 everything) independent of c; here c places the beam, as Zhuang's "mirror centre
 offset" does, and e2 is measured along the normal (along axis 2, as that note and
-``instruments`` say, it would not move a mirror that contains axis 2).  The chain,
+``catalogue`` say, it would not move a mirror that contains axis 2).  The chain,
 the reflection law and the reading of c are this reconstruction's, not Zhuang's text.
 
-Parameters in files are the names of ``instruments.GIMBAL_MIRROR``; the three
+Parameters in files are the names of ``catalogue.GIMBAL_MIRROR``; the three
 angles of nominal value 90 deg are stored as deviations from 90 deg (0 = ideal),
 so Table 2's (90.1, 90.1, 90.02) deg become (0.1, 0.1, 0.02) deg.  ``IDEAL`` (all
 zero) is the perfect gimbal with the beam up the vertical axis (b_I = +z).
@@ -63,9 +63,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .instruments import alignment_names
+from .catalogue import GIMBAL_MIRROR
 
-PARAMETER_NAMES: tuple[str, ...] = alignment_names("gimbal-mirror")
+PARAMETER_NAMES: tuple[str, ...] = tuple(p.name for p in GIMBAL_MIRROR)
 (BEAM_AZIMUTH, BEAM_ZENITH, CENTER_X, CENTER_Y, A1, E2, ALPHA1, DTHETA2, ALPHA2) = range(9)
 N_PARAMS = len(PARAMETER_NAMES)
 

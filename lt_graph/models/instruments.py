@@ -1,62 +1,199 @@
-"""The catalogue of tracker models a scene may name, with their alignment parameters.
+"""One measurement model per instrument type: reading <-> point, Jacobians, covariance.
 
-Each model lists the parameters a scene's ``[trackers.alignment]`` table may set,
-by the name used in files (unit suffix included) and what it is.  The models
-themselves live beside this module: ``spherical`` (Ulrich eq. 1), ``leica-mirror``
-(Ulrich eq. 28 and 30, the NIST form of Loser & Kyle's geometric model) and
-``gimbal-mirror`` (Zhuang et al. section 2 and Table 2).
+A tracker's reading is a triple in the instrument's own quantities; each model maps it to the
+target in the tracker frame and back, vectorised over leading axes (``(..., 3)`` readings and
+points; ``parameters`` the model's alignment vector, ``range_offset_m`` the beam-length offset
+``l_r`` of a relative interferometer, Zhuang eq. 10):
+
+* :class:`Spherical` -- (range, azimuth, zenith), Ulrich eq. (1); point covariance
+  ``J S J^T`` (the full form of eq. 19).
+* :class:`LeicaMirror` -- the raw reading of a beam-steering-mirror tracker, corrected by the
+  geometric alignment model (Ulrich eq. 28, :mod:`.leica_mirror`) before eq. (1) (eq. 30).
+* :class:`GimbalMirror` -- (interferometer l_m, theta1, theta2) of Zhuang's gimbal-mirror
+  tracker, eq. (9)-(14) (:mod:`.gimbal_mirror`).
+
+Each model states the alignment parameters a scene may name (:mod:`.catalogue`) and the kind of
+graph unknown their vector is (``parameter_kind``), so the rest of the code asks the model what
+it has instead of comparing model names.  The kinematic part of the reading covariance (Ulrich
+eq. 21, 33) is the same for every model given its reading Jacobian:
+:func:`lt_graph.models.kinematic.reading_covariance`.
+
+The GTSAM factors (``factors/``), the filters (``lt_graph.imm``), the simulators and the
+importers call these models; nothing here knows of files or graphs.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from typing import ClassVar
+
+import numpy as np
+
+from . import gimbal_mirror, leica_mirror, spherical
+from .catalogue import GIMBAL_MIRROR, LEICA_MIRROR, Parameter
+
+__all__ = ["InstrumentModel", "Spherical", "LeicaMirror", "GimbalMirror", "INSTRUMENTS", "instrument",
+           "MODELS", "alignment_names", "Parameter"]
 
 
-@dataclass(frozen=True)
-class Parameter:
-    name: str  # as in files, with its unit suffix
-    meaning: str
+def _components(reading) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    reading = np.asarray(reading, float)
+    return reading[..., 0], reading[..., 1], reading[..., 2]
 
 
-LEICA_MIRROR = (
-    Parameter("beam_offset_n_m", "x1n: beam offset normal to the transit axis"),
-    Parameter("beam_offset_z_m", "x1z: beam offset along the zenith direction"),
-    Parameter("transit_offset_m", "x2: offset between the transit (vertical) and standing axes"),
-    Parameter("mirror_offset_m", "x3: sideways shift of the reflected beam by the mirror offset (sqrt 2 x the offset along the normal)"),
-    Parameter("vertical_index_offset_rad", "x4: zero of the vertical (zenith) encoder"),
-    Parameter("beam_tilt_n_rad", "x5n: beam tilt normal to the transit axis (with x9n)"),
-    Parameter("beam_tilt_z_rad", "x5z: beam tilt in the zenith direction (with x7 and x9z)"),
-    Parameter("mirror_tilt_rad", "x6: mirror tilt: the mirror-to-transit-axis angle off 45 deg (tilt about the in-plane axis normal to the transit axis)"),
-    Parameter("transit_tilt_rad", "x7: transit-axis tilt (non-orthogonality to the standing axis)"),
-    Parameter("horizontal_eccentricity_x_rad", "x8x: horizontal-encoder eccentricity, x component"),
-    Parameter("horizontal_eccentricity_y_rad", "x8y: horizontal-encoder eccentricity, y component"),
-    Parameter("vertical_eccentricity_n_rad", "x9n: vertical-encoder eccentricity, normal component"),
-    Parameter("vertical_eccentricity_z_rad", "x9z: vertical-encoder eccentricity, zenith component"),
-    Parameter("range_zero_offset_m", "x10: zero offset of the distance meter"),
-    Parameter("horizontal_scale_cos2_rad", "x11a: second-order horizontal-encoder error, cos 2H term"),
-    Parameter("horizontal_scale_sin2_rad", "x11b: second-order horizontal-encoder error, sin 2H term"),
-    Parameter("vertical_scale_cos2_rad", "x12a: second-order vertical-encoder error, cos 2V term"),
-    Parameter("vertical_scale_sin2_rad", "x12b: second-order vertical-encoder error, sin 2V term"),
-)
+class InstrumentModel:
+    """The interface every instrument model implements (module docstring).
 
-GIMBAL_MIRROR = (
-    Parameter("beam_azimuth_rad", "direction of the incoming beam b_I: azimuth in the tracker frame (absolute; 0 with zenith 0 is +z)"),
-    Parameter("beam_zenith_rad", "direction of the incoming beam b_I: zenith in the tracker frame"),
-    Parameter("mirror_center_x_m", "c_x: mirror-centre offset: the incoming beam's miss distance from the nominal mirror centre, across the beam (x)"),
-    Parameter("mirror_center_y_m", "c_y: mirror-centre offset: the incoming beam's miss distance from the nominal mirror centre, across the beam (y)"),
-    Parameter("axis_offset_a1_m", "a1: common-normal offset between the two gimbal axes"),
-    Parameter("axis_offset_e2_m", "e2: offset of the mirror surface from the second axis, along the mirror normal"),
-    Parameter("axis_twist_alpha1_rad", "alpha1: twist between the two gimbal axes, deviation from the nominal 90 deg"),
-    Parameter("joint_offset_theta2_rad", "dtheta2: zero offset of the second joint, deviation from the nominal 90 deg"),
-    Parameter("mirror_twist_alpha2_rad", "alpha2: twist of the mirror normal about the second axis, deviation from the nominal 90 deg"),
-)
+    ``reading`` is (..., 3) in the model's ``components`` (SI); ``point`` (..., 3) is the target
+    in the tracker frame.  ``parameters`` defaults to the ideal instrument (all zero).
+    """
 
-MODELS: dict[str, tuple[Parameter, ...]] = {
-    "spherical": (),
-    "leica-mirror": LEICA_MIRROR,
-    "gimbal-mirror": GIMBAL_MIRROR,
-}
+    name: ClassVar[str]
+    components: ClassVar[tuple[str, str, str]] = ("range", "azimuth", "zenith")
+    parameters: ClassVar[tuple[Parameter, ...]] = ()
+    parameter_kind: ClassVar[str | None] = None  # the graph unknown of the parameter vector, if any
+    range_needs_angles: ClassVar[bool] = False  # the distance alone cannot place the beam (gimbal mirror)
+    range_always_relative: ClassVar[bool] = False  # an interferometer count: l_m + l_r whatever the scene's range kind
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parameters)
+
+    @property
+    def parameter_count(self) -> int:
+        return len(self.parameters)
+
+    def parameter_vector(self, values: Mapping[str, float] | None = None) -> np.ndarray:
+        """The parameter vector from ``{name: value}`` (missing names 0; unknown ones a ValueError)."""
+        values = dict(values or {})
+        unknown = sorted(set(values) - set(self.parameter_names))
+        if unknown:
+            raise ValueError(f"not {self.name} parameters: {unknown}")
+        return np.array([float(values.get(name, 0.0)) for name in self.parameter_names])
+
+    def _parameters(self, parameters) -> np.ndarray:
+        return np.zeros(self.parameter_count) if parameters is None else np.asarray(parameters, float)
+
+    def point_from_reading(self, reading, parameters=None, range_offset_m=0.0, face=None) -> np.ndarray:
+        """The inverse model: readings (..., 3) to points (..., 3) in the tracker frame."""
+        raise NotImplementedError
+
+    def reading_from_point(self, point, parameters=None, range_offset_m=0.0) -> np.ndarray:
+        """The forward model: the (front-face) reading (..., 3) the instrument gives of ``point``."""
+        raise NotImplementedError
+
+    def point_jacobian(self, reading, parameters=None, range_offset_m=0.0) -> np.ndarray:
+        """d point / d reading (..., 3, 3); columns in ``components`` order."""
+        raise NotImplementedError
+
+    def point_covariance(self, reading, sigmas, parameters=None, range_offset_m=0.0) -> np.ndarray:
+        """First-order point covariance ``J diag(sigmas^2) J^T`` (..., 3, 3) (Ulrich eq. 19's full form).
+
+        ``sigmas`` (3,) or (..., 3) in ``components`` order.
+        """
+        jac = self.point_jacobian(reading, parameters, range_offset_m)
+        s2 = np.asarray(sigmas, float) ** 2
+        return (jac * s2[..., None, :]) @ np.swapaxes(jac, -1, -2)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class Spherical(InstrumentModel):
+    """The ideal spherical tracker, Ulrich eq. (1): ``x = d cos(theta) sin(phi)``, ...
+
+    A relative range is ``offset + reading`` (formats spec section 2).
+    """
+
+    name = "spherical"
+
+    def point_from_reading(self, reading, parameters=None, range_offset_m=0.0, face=None):
+        d, theta, phi = _components(reading)
+        return spherical.point_from_reading(d + np.asarray(range_offset_m, float), theta, phi)
+
+    def reading_from_point(self, point, parameters=None, range_offset_m=0.0):
+        d, theta, phi = spherical.reading_from_point(point)
+        return np.stack([d - np.asarray(range_offset_m, float), theta, phi], axis=-1)
+
+    def point_jacobian(self, reading, parameters=None, range_offset_m=0.0):
+        d, theta, phi = _components(reading)
+        return spherical.point_jacobian(d + np.asarray(range_offset_m, float), theta, phi)
+
+    @staticmethod
+    def reading_jacobian(point) -> np.ndarray:
+        """d(d, theta, phi) / d point (..., 3, 3) of the ideal reading (eq. 1 inverse)."""
+        return spherical.reading_jacobian(point)
+
+
+class LeicaMirror(InstrumentModel):
+    """A beam-steering-mirror tracker: the raw reading corrected by the alignment model, then eq. (1)
+    (Ulrich eq. 28, 30; :mod:`.leica_mirror`).  Back-face readings (native, sin V < 0) are accepted."""
+
+    name = "leica-mirror"
+    parameters = LEICA_MIRROR
+    parameter_kind = "alignment"
+
+    def corrected(self, reading, parameters=None, range_offset_m=0.0, face=None) -> np.ndarray:
+        """The corrected reading (Rc, Hc, Vc) (..., 3) of raw readings (eq. R, H, V of :mod:`.leica_mirror`)."""
+        r, h, v = _components(reading)
+        rc, hc, vc = leica_mirror.correct(r + np.asarray(range_offset_m, float), h, v, face,
+                                          self._parameters(parameters))
+        return np.stack([rc, hc, vc], axis=-1)
+
+    def point_from_reading(self, reading, parameters=None, range_offset_m=0.0, face=None):
+        corrected = self.corrected(reading, parameters, range_offset_m, face)
+        return spherical.point_from_reading(corrected[..., 0], corrected[..., 1], corrected[..., 2])
+
+    def reading_from_point(self, point, parameters=None, range_offset_m=0.0):
+        d, theta, phi = spherical.reading_from_point(point)
+        r, h, v = leica_mirror.raw_from_corrected(d, theta, phi, None, self._parameters(parameters))
+        return np.stack([r - np.asarray(range_offset_m, float), h, v], axis=-1)
+
+    def point_jacobian(self, reading, parameters=None, range_offset_m=0.0):
+        r, h, v = _components(reading)
+        r = r + np.asarray(range_offset_m, float)
+        params = self._parameters(parameters)
+        corrected = self.corrected(reading, params, range_offset_m)
+        outer = spherical.point_jacobian(corrected[..., 0], corrected[..., 1], corrected[..., 2])
+        return outer @ leica_mirror.reading_jacobian(r, h, v, params)
+
+
+class GimbalMirror(InstrumentModel):
+    """Zhuang's gimbal-mirror tracker: interferometer count and two joint angles, eq. (9)-(14)
+    (:mod:`.gimbal_mirror`).  The joint angles place the beam on the mirror even in a distance-only
+    fit (eq. 21), so a reading needs both of them."""
+
+    name = "gimbal-mirror"
+    components = ("interferometer", "theta1", "theta2")
+    parameters = GIMBAL_MIRROR
+    parameter_kind = "mirror"
+    range_needs_angles = True
+    range_always_relative = True
+
+    def point_from_reading(self, reading, parameters=None, range_offset_m=0.0, face=None):
+        lm, t1, t2 = _components(reading)
+        return gimbal_mirror.target_from_reading(lm, t1, t2, self._parameters(parameters), range_offset_m)
+
+    def reading_from_point(self, point, parameters=None, range_offset_m=0.0):
+        return np.stack(gimbal_mirror.reading_from_target(point, self._parameters(parameters), range_offset_m),
+                        axis=-1)
+
+    def point_jacobian(self, reading, parameters=None, range_offset_m=0.0):
+        lm, t1, t2 = _components(reading)
+        j_read, _ = gimbal_mirror.target_jacobians(lm, t1, t2, self._parameters(parameters), range_offset_m)
+        return j_read
+
+
+INSTRUMENTS: dict[str, InstrumentModel] = {m.name: m for m in (Spherical(), LeicaMirror(), GimbalMirror())}
+"""The models a scene may name, by their name in files."""
+
+MODELS: dict[str, tuple[Parameter, ...]] = {name: model.parameters for name, model in INSTRUMENTS.items()}
+
+
+def instrument(name: str) -> InstrumentModel:
+    """The model of a scene's ``model = NAME``; KeyError for an unknown name."""
+    return INSTRUMENTS[name]
 
 
 def alignment_names(model: str) -> tuple[str, ...]:
-    return tuple(p.name for p in MODELS[model])
+    return INSTRUMENTS[model].parameter_names

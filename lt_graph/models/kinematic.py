@@ -16,6 +16,13 @@ independent Gaussian v and t_s, ``(t_s^2 + s_ts^2) S_v``: the product's variance
 has the extra ``s_v^2 s_ts^2``, which matters when a velocity component is near
 zero.  Its diagonal without that and the acceleration terms is eq. (21):
 ``s_xk^2 = s_x^2 + t_s^2 s_vx^2 + v_x^2 s_ts^2``.
+
+Read backwards, eq. (31) is what a reading stamped ``t`` sees of a target whose state at the
+stamp is known: ``p(t - L) = p - v L + 1/2 a L^2`` (:func:`observed_position`), the form the
+filters and the factors need; its derivative in ``L`` is ``-(v - a L)``.  In reading space the
+latency's uncertainty adds ``sigma_L^2 J ((v - L a)(v - L a)^T + Sigma_v) J^T`` to the reading
+covariance (eq. 21 carried through the reading Jacobian ``J``, eq. 33 per model:
+:func:`reading_covariance`).
 """
 
 from __future__ import annotations
@@ -55,3 +62,35 @@ def eq21_variances(point_variances, velocity, velocity_variances, latency_s, lat
     sigma = np.asarray(latency_sigma_s, float)[..., None]
     return (np.asarray(point_variances, float) + latency**2 * np.asarray(velocity_variances, float)
             + np.asarray(velocity, float) ** 2 * sigma**2)
+
+
+def observed_position(position, velocity, latency_s, acceleration=None) -> np.ndarray:
+    """Eq. (31) read backwards: the target a reading stamped ``t`` sees, ``p - v L + 1/2 a L^2`` (..., 3),
+    from the state at the stamp."""
+    return kinematic_point(position, velocity, -np.asarray(latency_s, float), acceleration)
+
+
+def observed_position_rate(velocity, latency_s, acceleration=None) -> np.ndarray:
+    """d :func:`observed_position` / dL = ``-(v - a L)`` (..., 3)."""
+    rate = -np.asarray(velocity, float)
+    if acceleration is not None:
+        rate = rate + np.asarray(latency_s, float)[..., None] * np.asarray(acceleration, float)
+    return rate
+
+
+def reading_covariance(reading_sigmas, reading_jacobian, velocity, latency_s, latency_sigma_s,
+                       velocity_covariance=None, acceleration=None) -> np.ndarray:
+    """The kinematic reading covariance (..., m, m), eq. (21) in reading space (eq. 33 for one model):
+
+    ``diag(s^2) + sigma_L^2 J ((v - L a)(v - L a)^T + Sigma_v) J^T`` with ``J = d reading / d point``
+    (..., m, 3) of the instrument model and ``s`` the reading sigmas (..., m).  The ``L^2 Sigma_v``
+    term is not here: it enters through the state's own covariance when ``J`` is applied to it.
+    """
+    jac = np.asarray(reading_jacobian, float)
+    rate = -observed_position_rate(velocity, latency_s, acceleration)
+    inner = rate[..., :, None] * rate[..., None, :]
+    if velocity_covariance is not None:
+        inner = inner + np.asarray(velocity_covariance, float)
+    sigma = np.asarray(reading_sigmas, float)
+    out = np.asarray(latency_sigma_s, float)[..., None, None] ** 2 * (jac @ inner @ np.swapaxes(jac, -1, -2))
+    return out + sigma[..., :, None] ** 2 * np.eye(sigma.shape[-1])

@@ -6,7 +6,7 @@ Ulrich eq. (28) names the correction functions ``d_c = f_distance``, ``theta_c =
 ``phi_c = f_pitch`` of Loser & Kyle (1998) without writing them out; eq. (30) (= eq. 1)
 then maps the corrected reading to the point.  The functions used here are the first-order
 NIST form of that model as gathered in ``shared/notes/models-reference.md`` section 1, with
-the parameter names x1n ... x12b of ``instruments.LEICA_MIRROR``; its sources are
+the parameter names x1n ... x12b of ``catalogue.LEICA_MIRROR``; its sources are
 Muralikrishnan et al., J. Res. NIST 114(1) 21-35 (2009) and, for a beam-steering-mirror
 scanner, Wang, Muralikrishnan et al., Meas. Sci. Technol. 28 (2017) (eq. 4, 7, 8).
 
@@ -39,7 +39,7 @@ front-face-equivalent angles and k = +1 (face 1) / -1 (face 2), the same equatio
 
 so k = sign(sin V) and needs no separate input; ``face``, when given, is checked against it.
 
-Parameters (order of ``instruments.LEICA_MIRROR``; Ulrich's / Loser & Kyle's names after the dash)
+Parameters (order of ``catalogue.LEICA_MIRROR``; Ulrich's / Loser & Kyle's names after the dash)
 -----------------------------------------------------------------------------------------------------
  0 beam_offset_n_m               x1n [m]  beam offset, horizontal, normal to the transit axis - O1x
  1 beam_offset_z_m               x1z [m]  beam offset along the standing axis (zenith)        - O1y
@@ -91,10 +91,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .instruments import alignment_names
+from .catalogue import LEICA_MIRROR
 from .spherical import wrap_angle
 
-PARAMETER_NAMES: tuple[str, ...] = alignment_names("leica-mirror")
+PARAMETER_NAMES: tuple[str, ...] = tuple(p.name for p in LEICA_MIRROR)
 PARAMETER_COUNT = len(PARAMETER_NAMES)
 
 (X1N, X1Z, X2, X3, X4, X5N, X5Z, X6, X7, X8X, X8Y, X9N, X9Z, X10, X11A, X11B, X12A, X12B) = range(PARAMETER_COUNT)

@@ -5,12 +5,18 @@ in the tracker frame.  First-order covariance of the point is ``J S J^T`` with
 ``J = d(x, y, z) / d(d, theta, phi)`` and ``S`` the reading covariance; its
 diagonal for a diagonal ``S`` is Ulrich eq. (19).
 
-All functions are vectorised over leading axes.
+All functions are vectorised over leading axes.  :func:`reading_and_jacobian_into` is the
+compiled copy of :func:`reading_from_point` and :func:`reading_jacobian` for one point: the
+IMM's per-step kernel and the reading factor call it, where a numpy call on three numbers costs
+more than the arithmetic; a test holds it equal to the numpy functions.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 
 def point_from_reading(range_m, azimuth_rad, zenith_rad) -> np.ndarray:
@@ -81,3 +87,44 @@ def eq19_variances(range_m, azimuth_rad, zenith_rad, sigma_range, sigma_azimuth,
 def wrap_angle(angle):
     """Angle wrapped to (-pi, pi]."""
     return np.pi - np.mod(np.pi - np.asarray(angle, float), 2 * np.pi)
+
+
+@njit(cache=True)
+def reading_and_jacobian_into(x, y, zc, z, J):
+    """Eq. (1) inverse and its Jacobian at the tracker-frame point ``(x, y, zc)`` into ``z`` (3,), ``J`` (3, 3).
+
+    The same values as :func:`reading_from_point` and :func:`reading_jacobian`, sharing the
+    intermediate terms; one compiled call instead of some twenty numpy ones for a single point.
+    """
+    rho2 = x * x + y * y
+    r2 = rho2 + zc * zc
+    rng = math.sqrt(r2)
+    rho = math.sqrt(rho2)
+    z[0] = rng
+    z[1] = math.atan2(y, x)
+    z[2] = math.atan2(rho, zc)
+    J[0, 0] = x / rng
+    J[0, 1] = y / rng
+    J[0, 2] = zc / rng
+    inv_rho2 = 1.0 / rho2
+    J[1, 0] = -y * inv_rho2
+    J[1, 1] = x * inv_rho2
+    J[1, 2] = 0.0
+    f = zc / (r2 * rho)
+    J[2, 0] = x * f
+    J[2, 1] = y * f
+    J[2, 2] = -rho / r2
+
+
+@njit(cache=True)
+def _reading_rows(local, z, J):
+    for k in range(local.shape[0]):
+        reading_and_jacobian_into(local[k, 0], local[k, 1], local[k, 2], z[k], J[k])
+
+
+def reading_and_jacobian(local) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`reading_and_jacobian_into` for points (r, 3) in the tracker frame: ``(z (r, 3), J (r, 3, 3))``."""
+    local = np.array(local, float, order="C", ndmin=2)
+    z, J = np.empty_like(local), np.empty((len(local), 3, 3))
+    _reading_rows(local, z, J)
+    return z, J

@@ -1,24 +1,25 @@
 """The replay's factors: the batch smoother's, built batch by batch as the rows arrive.
 
-Issue [7/8]: "feeds the same factors as ``smooth``".  Everything here calls the factor
-functions that :func:`lt_graph.graph.build.build` calls, with the same arguments:
+The replay feeds the same factors as ``smooth``: it is built from the parts of
+:mod:`lt_graph.graph.build` that the batch graph is built from:
 
-* **Unknowns and their priors**: ``build`` on an empty log gives the scene's unknowns
-  (keys, initial values, prior factors: tracker poses, latencies, range offsets, alignment
-  or mirror parameters, planes).  With ``--parameters`` (a previous ``smooth`` or
+* **Unknowns and their priors**: :func:`~lt_graph.graph.build.scene_unknowns` gives the
+  scene's unknowns (keys, initial values, prior factors: tracker poses, latencies, range
+  offsets, alignment or mirror parameters, planes) and each tracker's
+  :class:`~lt_graph.graph.build.TrackerSetup`.  With ``--parameters`` (a previous ``smooth`` or
   ``calibrate``), each named quantity the file holds replaces its scene prior by a prior at
   the file's value with the file's covariance (:func:`parameter_priors`); entries with a
   null sigma (not determined by their run) keep the scene's prior.
-* **Readings**: one factor per row, :func:`factors.spherical.spherical_factor` or the
-  gimbal-mirror factors of ``build``, on the epoch's state (kinematic rows) or on a static
+* **Readings**: one factor per row, :func:`~lt_graph.graph.build.reading_factor`, on the epoch's state (kinematic rows) or on a static
   point (``Point3``, initialised from its first complete readings by
-  :func:`lt_graph.graph.smoother.initial_points`; its point-on-plane factor comes with it).
+  :func:`lt_graph.graph.smoother.initial_points`; its point-on-plane factor,
+  :func:`~lt_graph.graph.build.plane_factor`, comes with it).
 * **Motion**: :func:`factors.switching.interval_factor` per interval.  Its linear factors
   (cv, ca, switch) depend only on the mode and the step: one is built per distinct
   ``(mode, dt)`` and its whitened matrices are reused in a new ``LinearContainerFactor``
-  for each interval (8 us instead of 70-330 us); the CT factor is
+  for each interval (a fraction of the cost of building the factor again); the CT factor is
   :func:`factors.motion.motion_factor` with its noise model cached per step (what
-  ``interval_factor('ct', ...)`` builds, 10 us instead of 70 us).
+  ``interval_factor('ct', ...)`` builds).
 * **First state**: the weak prior ``build`` puts on epoch 0.
 """
 
@@ -32,7 +33,7 @@ import numpy as np
 
 from factors.motion import motion_factor, process_noise_model
 from factors.noise import diagonal
-from factors.plane import plane_prior_factor, point_on_plane_factor
+from factors.plane import plane_prior_factor
 from factors.switching import interval_factor
 
 from ..errors import InputError, did_you_mean
@@ -40,50 +41,25 @@ from ..graph import keys as K
 from ..graph.build import (
     FIXED_SIGMA,
     STATE_MODEL,
-    ModelGraph,
     MotionSettings,
+    SceneUnknowns,
     Unknown,
     first_state_sigmas,
-    robust_noise,
-    build,
+    plane_factor,
     reading_factor,
-    scene_pose,
+    robust_noise,
+    scene_unknowns,
 )
 from ..graph.naming import blocks, rpy_jacobian
 from ..graph.smoother import initial_points
-from ..io.log import Log
-from ..io.parameters import ParameterEstimate, ParameterSet
-from ..io.scene import Scene
-from ..models import gimbal_mirror, leica_mirror
 from ..models.frames import rotation_from_rpy
+from ..models.instruments import GimbalMirror
 from ..models.motion import MODELS
+from ..types import Log, ParameterEstimate, ParameterSet, Scene
 
-__all__ = ["ReplayModel", "empty_log", "parameter_priors"]
+__all__ = ["ReplayModel", "parameter_priors"]
 
 _ZERO = np.zeros(MODELS[STATE_MODEL].dimension)
-
-
-def empty_log(scene: Scene) -> Log:
-    """A log without rows, with the scene's id tables."""
-    return Log(np.zeros(0), np.zeros(0, np.int32), scene.tracker_ids, plane_ids=scene.plane_ids)
-
-
-@dataclass
-class _Setup:
-    """One tracker's keys and constants, as ``build`` sets them up."""
-
-    pose: object  # a key or a fixed gtsam.Pose3
-    latency_key: int | None = None
-    latency: float = 0.0
-    offset_key: int | None = None
-    offset: float = 0.0
-    alignment_key: int | None = None
-    alignment: np.ndarray | None = None
-    mirror_key: int | None = None
-    mirror: np.ndarray | None = None
-
-    def as_dict(self) -> dict:
-        return dict(self.__dict__)
 
 
 @dataclass
@@ -96,49 +72,31 @@ class ReplayModel:
     parameters_source: str = ""
     robust: str | None = None
     robust_k: float | None = None
-    base: ModelGraph = field(init=False)
-    _setups: list = field(init=False)
+    base: SceneUnknowns = field(init=False)
     _motion_cache: dict = field(init=False, default_factory=dict)
     _points: dict = field(init=False, default_factory=dict)  # log point index -> key, once initialised
     _noise_cache: dict = field(init=False, default_factory=dict)
     _replaced: dict = field(init=False, default_factory=dict)  # parameter_priors of --parameters, by key
 
     def __post_init__(self):
-        self.base = build(empty_log(self.scene), self.scene, None, None, self.motion)
-        self._setups = [self._setup(i) for i in range(len(self.scene.trackers))]
+        self.base = scene_unknowns(self.scene)
         self._replaced = parameter_priors(self.base, self.scene, self.parameters, self.parameters_source)
         self._noise_at_parameters()
-        if self.base.graph.size() != len(self.base.prior_factors):
-            raise RuntimeError("build() of an empty log made factors other than priors")
 
     # ------------------------------------------------------------------ unknowns
 
-    def _setup(self, i: int) -> _Setup:
-        tracker = self.scene.trackers[i]
-        kinds = {u.kind: u.key for u in self.base.unknowns if u.owner == tracker.id}
-        setup = _Setup(kinds.get("pose", scene_pose(tracker)), kinds.get("latency"), tracker.latency_s,
-                       kinds.get("range_offset"), tracker.range_offset_m)
-        if tracker.model == "leica-mirror":
-            setup.alignment_key = kinds.get("alignment")
-            setup.alignment = leica_mirror.parameter_vector(tracker.alignment)
-        elif tracker.model == "gimbal-mirror":
-            setup.mirror_key = kinds.get("mirror")
-            setup.mirror = gimbal_mirror.params_from_dict(tracker.alignment)
-        return setup
-
     def _noise_at_parameters(self) -> None:
         """With ``--parameters``, a gimbal-mirror tracker's reading noise ``J S J^T`` is taken at the file's mirror
-        parameters and beam-length offset (a calibration's estimates), not at the scene's guesses (as
-        ``calibrate`` re-evaluates it at its solution: measured there, the guesses' noise understated the
-        covariance, ANEES 53.3 against 50.0 for d = 51)."""
+        parameters and beam-length offset (a calibration's estimates), not at the scene's guesses, as
+        ``calibrate`` re-evaluates it at its solution: the guesses' noise misstates the covariance."""
         replaced = self._replaced
-        for tracker, setup in zip(self.scene.trackers, self._setups):
-            if tracker.model != "gimbal-mirror":
+        for setup in self.base.trackers:
+            if not isinstance(setup.instrument, GimbalMirror):
                 continue
-            if setup.mirror_key in replaced:
-                setup.mirror = np.asarray(replaced[setup.mirror_key][1], float)
+            if setup.parameters_key in replaced:
+                setup.parameters = np.asarray(replaced[setup.parameters_key][1], float)
             if setup.offset_key in replaced:
-                setup.offset = float(replaced[setup.offset_key][1])
+                setup.range_offset_m = float(replaced[setup.offset_key][1])
 
     @property
     def unknown_keys(self) -> list[int]:
@@ -149,8 +107,8 @@ class ReplayModel:
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values(self.base.initial)
         replaced = self._replaced
-        for index in self.base.prior_factors:
-            factor = self.base.graph.at(int(index))
+        for index in range(self.base.priors.size()):
+            factor = self.base.priors.at(index)
             if int(factor.keys()[0]) not in replaced:
                 graph.add(factor)
         for key, (factor, value) in replaced.items():
@@ -216,12 +174,12 @@ class ReplayModel:
 
     def reading(self, tracker_index: int, target_key: int, is_state: bool, r: float, h: float, v: float, face: int):
         """The factor of one row, as ``build`` makes it."""
-        tracker, setup = self.scene.trackers[tracker_index], self._setups[tracker_index]
+        setup = self.base.trackers[tracker_index]
         model = STATE_MODEL if is_state else None
         noise = None
-        if tracker.model != "gimbal-mirror":
+        if not isinstance(setup.instrument, GimbalMirror):  # its noise depends on the reading: made per row
             noise = self._noise(tracker_index, (not math.isnan(r), not math.isnan(h), not math.isnan(v)))
-        return reading_factor(tracker, setup.as_dict(), target_key, model, r, h, v, face, self.robust, self.robust_k,
+        return reading_factor(setup, target_key, model, r, h, v, face, robust=self.robust, robust_k=self.robust_k,
                               noise=noise)
 
     def _noise(self, tracker_index: int, present: tuple[bool, bool, bool]):
@@ -268,18 +226,13 @@ class ReplayModel:
         first = np.flatnonzero(rows.point == j)[0]
         if rows.plane[first] < 0:
             return None
-        plane = self.scene.plane(rows.plane_ids[rows.plane[first]])
-        index = self.scene.plane_ids.index(plane.id)
-        estimated = plane.normal_sigma_rad is not None or plane.offset_sigma_m is not None
-        if estimated:
-            return point_on_plane_factor(key, plane_key=K.plane(index), roughness_m=plane.roughness_m)
-        return point_on_plane_factor(key, normal=plane.normal, offset_m=plane.offset_m, roughness_m=plane.roughness_m)
+        return plane_factor(self.scene, self.base, rows.plane_ids[rows.plane[first]], key)
 
 
 # ---------------------------------------------------------------------- priors from parameters.json
 
 
-def parameter_priors(base: ModelGraph, scene: Scene, parameters: ParameterSet | None,
+def parameter_priors(base: SceneUnknowns, scene: Scene, parameters: ParameterSet | None,
                      source: str = "") -> dict[int, tuple[object, object]]:
     """``{key: (prior factor, value)}`` for the unknowns ``parameters`` names (module docstring).
 

@@ -121,7 +121,7 @@ def test_baselines_shape():
 
 
 def test_fused_reading_jacobian_matches_the_spherical_model():
-    from lt_graph.imm.measurement import reading_and_jacobian
+    from lt_graph.models.spherical import reading_and_jacobian
     from lt_graph.models.spherical import reading_jacobian
     local = np.array([[4.6, -0.2, -0.45], [-3.0, 1.0, 2.0], [0.5, -4.0, 0.1]])
     z, J = reading_and_jacobian(local)
