@@ -1,4 +1,4 @@
-"""scipy's least_squares (TRF, sparse Jacobian) against our graph on Zhuang's multibeam calibration (issue [6/8]).
+"""scipy's least_squares (TRF, sparse Jacobian) against our graph on Zhuang's multibeam calibration.
 
 The problem: :mod:`lt_graph.sim.multibeam` (Zhuang et al. section 4.1; seed 1, 30 points per
 plane is ``datasets/multibeam``): three gimbal-mirror trackers read every point on three planes;
@@ -13,7 +13,7 @@ mirror parameters and the three planes.  Both start from the scene's values and
 * **ours**: :func:`lt_graph.graph.build.build` + :func:`lt_graph.graph.solver.optimize`
   (relative_error_tol 1e-14, absolute_error_tol 1e-20); "iterations" is outer / inner.  At these
   tolerances the last inner iterations raise lambda to its bound (no decrease is measurable below
-  the cost's rounding), about two thirds of them; the row "default tol" is GTSAM's defaults (1e-5).
+  the cost's rounding); the row "default tol" is GTSAM's defaults (1e-5).
 
 Setup is ``ReferenceProblem`` / ``build`` (including the initial points); the covariance is
 ``(J^T J)^-1`` by QR of scipy's Jacobian / ``Marginals(...).joint`` of every unknown.  Times are
@@ -21,14 +21,12 @@ the best of 3; the last two columns compare each size's two solutions (max |a - 
 over every quantity in SI, and the correlation-scaled relative Frobenius difference of the
 covariances, the graph's mapped from its tangent spaces).
 
-Measured (2-core machine under load from other jobs, so +-50 %): at 30 points per plane scipy
-0.9-1.4 s, ours 2.1-3.8 s at the tight tolerances (8 outer, 26 inner iterations: the lambda-bound
-tail), 1.2-1.5 s at the defaults; at 60, 1.7-3.0 s against 3.2-4.5 s.  Solutions agree to
-1.4e-12 / 2.9e-12, covariances to 4e-10 / 2e-10.  Our iterations cost ~85 ms at 30 points per
-plane, almost all in the gimbal-mirror model called once per reading factor from Python
-(``_geometry``: ~0.5 ms a call, scalar numpy); the reference evaluates it vectorised per tracker.
-The dense QR of the covariance swings 100x with OpenBLAS threads on a loaded machine (0.03 s to
-2.5 s); ``OPENBLAS_NUM_THREADS=1`` keeps it steady.
+Where the time goes: our iterations are dominated by the gimbal-mirror model, called once per
+reading factor from Python (``_geometry``, scalar numpy), where the reference evaluates it
+vectorised per tracker; at the tight tolerances the lambda-bound tail described above adds inner
+iterations that change nothing.  The dense QR of the covariance depends strongly on the number
+of OpenBLAS threads on a loaded machine: ``OPENBLAS_NUM_THREADS=1`` keeps it steady.  Figures from
+earlier development: ``docs/history.md``; current ones: ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -45,7 +43,9 @@ from lt_graph.graph.smoother import initial_points
 from lt_graph.graph.solver import SolverParams, optimize
 from lt_graph.sim import multibeam
 
-from .harness import print_table
+from .harness import note, print_table
+
+BASELINE = "``scipy.optimize.least_squares`` (TRF, analytic sparse Jacobian) on the same problem from the same start"
 
 SEED = 1
 REPEAT = 3
@@ -138,7 +138,7 @@ def run(quick: bool = False) -> None:
                             f"{default.iterations}/{default.inner_iterations}", f"{default.error:.10f}", "",
                             f"{default_diff:.1e}", ""])
         print(f"  {per_plane} points per plane: scipy {t_ref:.2f} s, ours {t_ours:.2f} s", flush=True)
-    print(f"multibeam calibration (seed {SEED}), 3 gimbal-mirror trackers, 3 free planes; best of {REPEAT}")
+    note(f"multibeam calibration (seed {SEED}), 3 gimbal-mirror trackers, 3 free planes; best of {REPEAT}")
     print_table(["pts/plane", "unknowns", "residuals", "solver", "setup s", "solve s", "iterations", "final cost",
                  "cov s", "param diff", "cov diff"], rows)
 

@@ -1,4 +1,6 @@
-"""Time per step of our three-model IMM (CV-KF, CA-KF, CT-UKF) against FilterPy's IMMEstimator (issue [3/8]).
+"""Time per step of our three-model IMM (CV-KF, CA-KF, CT-UKF) against FilterPy's IMMEstimator.
+
+Goal: at most 1/5 of FilterPy's time per step.
 
 Same run, same readings: the first cube readings (1 kHz).  Ours filters the tracker
 readings (range, azimuth, zenith) through the spherical model, linearised per model, with
@@ -32,7 +34,9 @@ from lt_graph.imm import FilterOptions, IMMEstimator, IMMSettings, ModelFilter, 
 from lt_graph.imm.run import initialize_estimator, run_readings
 from lt_graph.models.motion import MODELS
 
-from .harness import print_table
+from .harness import note, print_table
+
+BASELINE = "FilterPy's ``IMMEstimator`` over three 9-state constant-acceleration Kalman filters on the converted points"
 
 TRANSITION = np.full((3, 3), 0.01) + 0.97 * np.eye(3)
 FILTERS = [ModelFilter("cv", 1e-4), ModelFilter("ca", 10.0), ModelFilter("ct", 1e-2, turn_rate_psd=25)]
@@ -126,12 +130,12 @@ def run(quick: bool = False) -> None:
                              IMMSettings(ukf_update="unscented"))):
         t = min(stepwise(readings, points, steps, settings) for _ in range(3))
         rows.append([label, t * 1e6, theirs / t])
-    print(f"{steps:,} steps of the cube log at 1 kHz; best of 3 runs; warm (compiled kernels loaded)")
+    note(f"{steps:,} steps of the cube log at 1 kHz; best of 3 runs; warm (compiled kernels loaded)")
     print_table(["estimator", "us/step", "speed-up vs FilterPy"], rows)
-    print(f"goal: <= 1/5 of FilterPy's time per step ({theirs * 1e6 / 5:.0f} us); measured {rows[1][1]:.1f} us "
+    note(f"goal: <= 1/5 of FilterPy's time per step ({theirs * 1e6 / 5:.0f} us); measured {rows[1][1]:.1f} us "
           f"(whole log), {rows[3][1]:.1f} us (step by step)")
     with tempfile.TemporaryDirectory() as cache:
         cold, imports = start_up(cache)  # empty cache: numba compiles every kernel
         cached, _ = start_up(cache)  # the kernels just compiled, loaded from disk
-    print(f"start-up, first imm + rmimm + kf run of a fresh process beyond a warm run: {cold:.1f} s with an empty "
+    note(f"start-up, first imm + rmimm + kf run of a fresh process beyond a warm run: {cold:.1f} s with an empty "
           f"numba cache (compilation), {cached:.2f} s from the on-disk cache; imports and the cube log {imports:.1f} s")

@@ -1,4 +1,4 @@
-"""Monte Carlo covariance of 7,900 kinematic readings x 5,000 draws (issue [2/8]: goal <= 30 s).
+"""Monte Carlo covariance of 7,900 kinematic readings x 5,000 draws (goal: <= 30 s).
 
 Ours: vectorised over (readings x draws) in chunks, 31 inputs per draw, in one
 process and in two.  Baseline: the same model and draws looped reading by reading
@@ -13,7 +13,10 @@ import numpy as np
 
 from lt_graph.models.monte_carlo import Kinematics, at901_budget, monte_carlo_covariance
 
-from .harness import print_table
+from .harness import note, print_table
+
+BASELINE = ("the same model and draws looped reading by reading (vectorised over the draws only), scaled from "
+            "300 readings")
 
 
 def _inputs(n: int):
@@ -39,6 +42,6 @@ def run(quick: bool = False) -> None:
         monte_carlo_covariance(*(r[i:i + 1] for r in reading), budget, kinematics.take(slice(i, i + 1)), samples=samples)
     per_point = (time.perf_counter() - start) / loop_points
     rows.append([f"baseline: reading by reading (x {points} from {loop_points})", per_point * points])
-    print(f"{points:,} readings x {samples:,} draws, 31 inputs each")
+    note(f"{points:,} readings x {samples:,} draws, 31 inputs each")
     print_table(["method", "seconds"], rows)
-    print(f"goal: <= 30 s for 7,900 x 5,000; measured {rows[0][1]:.1f} s (1 process), {rows[1][1]:.1f} s (2)")
+    note(f"goal: <= 30 s for 7,900 x 5,000; measured {rows[0][1]:.1f} s (1 process), {rows[1][1]:.1f} s (2)")

@@ -1,4 +1,4 @@
-"""Batch and streaming read of a 1,000,000-row log against numpy.loadtxt and csv (issue [1/8]).
+"""Batch and streaming read of a 1,000,000-row log against numpy.loadtxt and csv (goal: batch read <= 3 s).
 
 The file: one tracker at 1 kHz, range and both angles in every row, as the
 cube simulator writes it.  The baselines parse the same file: ``numpy.loadtxt``
@@ -17,7 +17,10 @@ import numpy as np
 
 from lt_graph.io.log import Log, iter_log, read_log, write_log
 
-from .harness import best_time, print_table
+from .harness import best_time, note, print_table
+
+BASELINE = ("``numpy.loadtxt`` (numeric columns only, no checks) and ``csv.reader`` + ``float`` (no checks) "
+            "on the same file")
 
 
 def make_log(path: Path, rows: int) -> None:
@@ -49,6 +52,6 @@ def run(quick: bool = False) -> None:
              best_time(lambda: np.loadtxt(path, delimiter=",", comments="#", skiprows=2, usecols=(0, 2, 3, 4)))],
             ["csv.reader + float (no checks)", best_time(lambda: csv_baseline(path))],
         ]
-    print(f"{rows:,} rows, {size_mb:.1f} MB; best of 3 runs")
+    note(f"{rows:,} rows, {size_mb:.1f} MB; best of 3 runs")
     print_table(["reader", "seconds"], [[name, t] for name, t in timings])
-    print(f"goal: batch read <= 3 s for 1,000,000 rows; measured {timings[0][1]:.2f} s for {rows:,}")
+    note(f"goal: batch read <= 3 s for 1,000,000 rows; measured {timings[0][1]:.2f} s for {rows:,}")

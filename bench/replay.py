@@ -1,4 +1,4 @@
-"""Fixed-lag replay (issue [7/8]): real-time factors, accuracy against the batch smoother, flat memory.
+"""Fixed-lag replay: real-time factors, accuracy against the batch smoother, flat memory.
 
 * **Real-time factor** (log seconds per wall second, and per CPU second of the replay process: the machine
   is shared, the CPU figure is what a quiet machine would give) at lags 0.1, 0.5 and 2 s for one tracker at
@@ -38,7 +38,10 @@ from lt_graph.models.readings import TrackerPose
 from lt_graph.sim import cube, write_simulation
 from lt_graph.sim.readings import spherical_readings
 
-from .harness import print_table
+from .harness import note, print_table
+
+BASELINE = ("``gtsam.IncrementalFixedLagSmoother`` fed the same factors (candidates), the batch smoother on the same "
+            "log (accuracy)")
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -161,7 +164,7 @@ def _real_time(tmp: Path, quick: bool) -> None:
         r = _replay(folder, 0.5, tmp / f"out-three-{own}")
         rows.append([label, 0.5, r["epochs"], r["window"], r["log_s"] / r["wall_s"], r["log_s"] / r["cpu_s"],
                      1e6 * r["cpu_s"] / r["epochs"]])
-    print(f"real-time factor (log s per s; {seconds:g} s of the cube for one tracker, {three_seconds:g} s for three)")
+    note(f"real-time factor (log s per s; {seconds:g} s of the cube for one tracker, {three_seconds:g} s for three)")
     print_table(["case", "lag s", "epochs", "max window", "x real time (wall)", "x real time (CPU)", "CPU us/epoch"],
                 rows)
 
@@ -173,7 +176,7 @@ def _candidates(tmp: Path, quick: bool) -> None:
         r = _replay(folder, 0.5, tmp / f"out-{name}", name)
         error, consistency, _ = _accuracy(tmp / f"out-{name}" / "path.csv", folder / "truth.csv")
         rows.append([label, r["log_s"] / r["cpu_s"], 1e6 * r["cpu_s"] / r["epochs"], error * 1e6, consistency])
-    print("candidates, the same factors, lag 0.5 s")
+    note("candidates, the same factors, lag 0.5 s")
     print_table(["smoother", "x real time (CPU)", "CPU us/epoch", "RMSE um", "ANEES"], rows)
 
 
@@ -188,11 +191,11 @@ def _accuracy_table(tmp: Path, quick: bool) -> None:
     inputs = read_inputs(folder / "log.csv", folder / "scene.toml")
     write_path(tmp / "batch.csv", smooth(inputs.log, inputs.scene, SmootherOptions(progress=False)).path)
     batch_row = _accuracy(tmp / "batch.csv", folder / "truth.csv")
-    print(f"accuracy on {'8 s of the cube' if quick else 'datasets/cube'} (lag 0.5 s; NEES band: per epoch, chi2(3))")
+    note(f"accuracy on {'8 s of the cube' if quick else 'datasets/cube'} (lag 0.5 s; NEES band: per epoch, chi2(3))")
     print_table(["estimator", "RMSE um", "ANEES", "epochs with NEES in 95 % band"],
                 [["replay", replay_row[0] * 1e6, replay_row[1], replay_row[2]],
                  ["batch smoother", batch_row[0] * 1e6, batch_row[1], batch_row[2]]])
-    print(f"RMSE ratio replay / batch: {replay_row[0] / batch_row[0]:.3f} (target <= 1.5); "
+    note(f"RMSE ratio replay / batch: {replay_row[0] / batch_row[0]:.3f} (target <= 1.5); "
           f"{r['log_s'] / r['cpu_s']:.2f}x real time (CPU)")
     _monte_carlo(tmp, 3 if quick else 10, 8.0 if quick else None)
 
@@ -215,7 +218,7 @@ def _monte_carlo(tmp: Path, runs: int, seconds: float | None) -> None:
         errors.append(np.sqrt(np.mean(np.sum(e**2, 1))))
     per_epoch = np.mean(nees, axis=0)
     low, high = stats.chi2.ppf([0.025, 0.975], 3 * runs) / runs
-    print(f"Monte Carlo, {runs} seeds, lag 0.5 s: ANEES per epoch over the runs, 95 % band [{low:.2f}, {high:.2f}]: "
+    note(f"Monte Carlo, {runs} seeds, lag 0.5 s: ANEES per epoch over the runs, 95 % band [{low:.2f}, {high:.2f}]: "
           f"mean {per_epoch.mean():.2f}, inside {np.mean((per_epoch >= low) & (per_epoch <= high)) * 100:.0f} %, "
           f"above {np.mean(per_epoch > high) * 100:.0f} %, below {np.mean(per_epoch < low) * 100:.0f} %; "
           f"RMSE {np.mean(errors) * 1e6:.2f} um mean")
@@ -228,9 +231,9 @@ def _memory(tmp: Path, quick: bool) -> None:
         r = _replay(folder, 0.5, tmp / f"out-memory-{seconds:g}")
         rows.append([f"{seconds:g} s of log", r["epochs"], r["rss_mb"], r["log_s"] / r["cpu_s"]])
         (folder / "log.csv").unlink()
-    print("peak memory of the replay process (one tracker, 1 kHz, lag 0.5 s)")
+    note("peak memory of the replay process (one tracker, 1 kHz, lag 0.5 s)")
     print_table(["log", "epochs", "peak RSS MB", "x real time (CPU)"], rows)
-    print(f"peak ratio long / short: {rows[1][2] / rows[0][2]:.3f} (target within 1.2)")
+    note(f"peak ratio long / short: {rows[1][2] / rows[0][2]:.3f} (target within 1.2)")
 
 
 # --------------------------------------------------------------------------------------- the IFLS candidate

@@ -1,4 +1,4 @@
-"""Robust losses against outliers (issue [8/8]): RMSE ratio to the clean run, flag precision / recall, time.
+"""Robust losses against outliers: RMSE ratio to the clean run, flag precision / recall, time.
 
 One tracker at 1 kHz on the cube path (``simulate cube``, ``duration_scale`` 0.5: 17 s,
 14 s of it moving; ``--quick``: 0.15).  1 % of the readings are moved by 0.1 to 5 mm
@@ -8,7 +8,7 @@ corrupted one with no robust loss, Huber and Cauchy (GTSAM's defaults, k = 1.345
 2.3849); the robust losses also run on the clean log (what they cost there: RMSE, sigma,
 false flags).  Flags: ``weight < DEFAULT_THRESHOLD`` (:mod:`lt_graph.graph.downweighting`);
 precision against the corrupted rows, recall over all of them and over those moved by
->= 0.5 mm.  The goal (the issue): a robust loss keeps the RMSE within 1.3x of clean data.
+>= 0.5 mm.  The goal: a robust loss keeps the RMSE within 1.3x of the clean run's.
 """
 
 from __future__ import annotations
@@ -22,7 +22,9 @@ from lt_graph.graph.smoother import SmootherOptions, smooth
 from lt_graph.sim import cube
 from lt_graph.sim.faults import outliers
 
-from .harness import print_table
+from .harness import note, print_table
+
+BASELINE = "the same smoother without a robust loss, on the clean and on the corrupted log"
 
 
 def run(quick: bool = False) -> None:
@@ -52,10 +54,10 @@ def run(quick: bool = False) -> None:
                     f"{scores.recall:.3f}" if data == "outliers" else "-",
                     f"{np.isin(large, weights.flagged_rows).mean():.3f}" if data == "outliers" else "-"]
         table.append(row + [seconds])
-    print(f"cube x{scale}: {len(sim.log):,} readings; {len(rows)} outliers (1 %), {len(large)} of them >= 0.5 mm; "
+    note(f"cube x{scale}: {len(sim.log):,} readings; {len(rows)} outliers (1 %), {len(large)} of them >= 0.5 mm; "
           f"flag: weight < {DEFAULT_THRESHOLD}")
     print_table(["data", "loss", "rmse um", "x clean", "mean sigma um", "latency us", "flagged", "precision",
                  "recall", "recall>=0.5mm", "seconds"], table)
     worst = max(r[3] for r in table[2:4])
-    print(f"goal: robust RMSE <= 1.3x clean: measured x{table[2][3]:.2f} (huber), x{table[3][3]:.2f} (cauchy) "
+    note(f"goal: robust RMSE <= 1.3x clean: measured x{table[2][3]:.2f} (huber), x{table[3][3]:.2f} (cauchy) "
           f"-> {'met' if worst <= 1.3 else 'NOT met'}; no robust loss: x{table[1][3]:.1f}")

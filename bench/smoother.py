@@ -1,4 +1,4 @@
-"""Joint batch smoother at 25,000, 50,000 and 100,000 readings (issue [5/8]: 100 k in <= 120 s, linear growth).
+"""Joint batch smoother at 25,000, 50,000 and 100,000 readings (goals: 100 k in <= 120 s, linear growth).
 
 One tracker at 1 kHz on the cube path, run three times round (``simulate cube`` with
 ``laps=3``), cut to N readings.  The whole job is timed: IMM front end, graph build,
@@ -16,7 +16,9 @@ from lt_graph.graph.smoother import SmootherOptions, smooth
 from lt_graph.imm import FilterOptions, run_filter
 from lt_graph.sim import cube
 
-from .harness import print_table
+from .harness import note, print_table
+
+BASELINE = "the IMM filter alone (``run_filter``, method imm) on the same log"
 
 
 def run(quick: bool = False) -> None:
@@ -34,8 +36,8 @@ def run(quick: bool = False) -> None:
         error = result.path.position_m - sim.truth.position_at(result.path.time_s)
         rows.append([len(sim.log), seconds, filter_s, *(result.seconds[k] for k in ("filter", "build", "solve",
                      "marginals")), float(np.sqrt(np.mean(np.sum(error**2, 1))) * 1e6)])
-    print("one tracker at 1 kHz, cube path x3; smoother = IMM + build + LM (viterbi) + all marginals")
+    note("one tracker at 1 kHz, cube path x3; smoother = IMM + build + LM (viterbi) + all marginals")
     print_table(["readings", "smoother s", "IMM alone s", "filter", "build", "solve", "marginals", "rmse um"], rows)
     growth = [rows[i + 1][1] / rows[i][1] for i in range(len(rows) - 1)]
-    print(f"goal: 100,000 readings <= 120 s: measured {rows[-1][1]:.1f} s for {rows[-1][0]:,}; "
+    note(f"goal: 100,000 readings <= 120 s: measured {rows[-1][1]:.1f} s for {rows[-1][0]:,}; "
           f"time x per doubling: {', '.join(f'{g:.2f}' for g in growth)} (linear: 2.0)")

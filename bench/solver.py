@@ -1,4 +1,6 @@
-"""lt-graph's Python-driven LM against gtsam.LevenbergMarquardtOptimizer on the same graph (issue [4/8]).
+"""lt-graph's Python-driven LM against gtsam.LevenbergMarquardtOptimizer on the same graph.
+
+Goals: at least 20x faster than GTSAM's LM at the largest common size; time at most x2.3 per doubling of N.
 
 The graph: one tracker (pose variable, tight prior) reading a target moving at 1 kHz along
 a smooth path; per epoch a CV state (6-vector), a spherical reading factor (range, azimuth,
@@ -22,7 +24,9 @@ from factors.spherical import predicted_reading, reading_noise, spherical_factor
 from lt_graph.graph import keys as K
 from lt_graph.graph.solver import SolverParams, gtsam_levenberg_marquardt, optimize
 
-from .harness import print_table
+from .harness import note, print_table
+
+BASELINE = "``gtsam.LevenbergMarquardtOptimizer`` (C++, default settings) on the same graph and initial values"
 
 SIGMAS = np.array([1e-5, 5e-6, 5e-6])
 DT = 1e-3
@@ -103,13 +107,13 @@ def run(quick: bool = False) -> None:
         rows.append([n, graph.size(), result.iterations, t_ours, "-", "-", f"{result.error:.6g}", "-",
                      f"{rms_error(result.values, truth, n) * 1e6:.2f}"])
         print(f"  N={n}: ours {t_ours:.2f} s", flush=True)
-    print("CV path at 1 kHz, one spherical reading per epoch; default LM settings; times include the COLAMD ordering")
+    note("CV path at 1 kHz, one spherical reading per epoch; default LM settings; times include the COLAMD ordering")
     print_table(["epochs N", "factors", "iterations", "ours s", "gtsam LM s", "speed-up", "final error",
                  "rel. error diff", "rms pos. err um"], rows)
     sizes = sorted(ours_times)
     ratios = [ours_times[b] / ours_times[a] for a, b in zip(sizes, sizes[1:]) if b == 2 * a]
-    print(f"goal: >= 20x faster than gtsam LM at N = {both[-1]}: measured {speedup_at_largest:.1f}x")
-    print(f"goal: time x <= 2.3 per doubling of N: measured {', '.join(f'{r:.2f}' for r in ratios)}"
+    note(f"goal: >= 20x faster than gtsam LM at N = {both[-1]}: measured {speedup_at_largest:.1f}x")
+    note(f"goal: time x <= 2.3 per doubling of N: measured {', '.join(f'{r:.2f}' for r in ratios)}"
           f" (max {max(ratios):.2f})")
 
 

@@ -1,4 +1,4 @@
-"""The demo's Monte Carlo campaigns (issue [8/8]): cube, twotrackers and multibeam, N seeds each.
+"""The demo's Monte Carlo campaigns: cube, twotrackers and multibeam, N seeds each.
 
 Runs :func:`lt_graph.montecarlo.run_campaign` for the three built-in scenarios and writes
 one ``report.html`` and ``results.json`` for all three into ``--out`` (default

@@ -1,4 +1,4 @@
-"""Monte Carlo consistency of the joint batch smoother on the cube scenario (issue [5/8] target).
+"""Monte Carlo consistency of the joint batch smoother on the cube scenario: is its stated sigma honest?
 
 For each seed: simulate the cube run (noise and latency drawn anew), smooth it, and keep
 the per-epoch NEES of the path against truth.  The epochs are the same 1 kHz stamps in

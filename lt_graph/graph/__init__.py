@@ -1,4 +1,4 @@
-"""Factor-graph estimation: the Python-driven LM / GN solver and marginal covariances (issue [4/8]).
+"""Factor-graph estimation: the Python-driven LM / GN solver and marginal covariances.
 
 The factors themselves live in the top-level ``factors`` package; symbol conventions in
 :mod:`lt_graph.graph.keys`.

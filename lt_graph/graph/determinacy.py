@@ -1,6 +1,6 @@
 """What the data determine, applied to the estimates: unbounded sigmas, and sigmas that are the prior's.
 
-Issue [6/8]: where the measurement Jacobian has a null space
+Where the measurement Jacobian has a null space
 (:func:`lt_graph.graph.model_observability.observability_of`), the components it moves
 are not determined by the data; their posterior sigma is whatever the scene's prior
 said, a confident-looking number that is not a measurement result.  Such a component's

@@ -1,6 +1,6 @@
 """Which readings a robust smoother down-weighted: per-reading weights, flags and ``residuals.csv``.
 
-Issue [8/8] (outliers): with a robust loss (``SmootherOptions(robust="huber" |
+Outliers: with a robust loss (``SmootherOptions(robust="huber" |
 "cauchy")``) every reading factor's noise model is a ``gtsam.noiseModel.Robust``
 around the reading's diagonal Gaussian.  GTSAM weights a whole factor by its
 whitened error's norm ``r = |z|`` (``mEstimator.Base.reweight``: one weight for the
@@ -24,11 +24,9 @@ flags would be false.  Weight 0.25 is ``r > 4k`` = 5.38 (Huber, chi-3 tail 2e-6)
 and ``r > sqrt(3) k`` = 4.13 (Cauchy, tail 7e-4): about 0.07 % false flags for
 Cauchy, none to speak of for Huber, while an outlier of 0.5 mm (20 sigma of the
 cube tracker's angles across the beam, 50 sigma along it) is far beyond either.
-Measured on the cube, 1 % of the readings moved by 0.1 to 5 mm (``python -m bench
-robust``, 17,395 readings, 174 outliers; session 3): Huber precision 1.000, recall
-0.989; Cauchy 0.951 and 0.994; recall 1.000 for both over the moves of >= 0.5 mm; on
-the clean log Huber flags none, Cauchy 10 (0.06 %).  At weight 0.5 the precision
-was 0.16 (Huber) and 0.09 (Cauchy) on a shorter run.
+``python -m bench robust`` measures the flags' precision and recall against injected
+outliers (:func:`lt_graph.sim.faults.outliers`): ``docs/benchmarks.md``; the figures
+that chose 0.25 over 0.5: ``docs/history.md``.
 
 :func:`write_residuals` writes ``residuals.csv`` (one row per reading factor)
 whole or not at all (:func:`lt_graph.io.table.write_table`, which writes through

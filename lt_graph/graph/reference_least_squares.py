@@ -1,6 +1,6 @@
 """The static gimbal-mirror calibration solved by ``scipy.optimize.least_squares``: a peer for the graph.
 
-Issue [6/8], "peer cross-check".  The problem :func:`lt_graph.graph.build.build` poses for a
+A peer cross-check.  The problem :func:`lt_graph.graph.build.build` poses for a
 static log (every row reads a point) of gimbal-mirror trackers (Zhuang et al. section 4.1:
 trackers reading points on planes) is written here once more as one residual vector, in plain
 numpy from the instrument models (:mod:`lt_graph.models.gimbal_mirror`,
@@ -488,12 +488,13 @@ def solve(problem: ReferenceProblem, x0: np.ndarray | None = None, *, tol: float
     The trust-region subproblem is solved by LSMR (scipy's choice for sparse Jacobians) to its
     tolerance limits and without TRF's extra regularisation, so that the last steps are full
     Gauss-Newton steps, not LSMR's default 1e-6 approximations.  TRF still stops where its
-    cost-decrease ratio drowns in the cost's rounding (on the multibeam problem the cost jitters
-    by ~7e-10 of ~100: steps below a few 1e-5 posterior sigma cannot be judged by it), measured
-    up to 2e-5 sigma short of the minimum over seeds 1-8.  The Gauss-Newton steps (the same
-    Jacobian, LSMR on its column-scaled form, no cost test) finish the job to the gradient's
-    rounding (~1e-9 sigma).  The result is scipy's, with ``x``, ``fun``, ``jac``, ``cost``,
-    ``grad`` at the polished solution, TRF's own point as ``trf_x`` and the Gauss-Newton step
+    cost-decrease ratio drowns in the cost's rounding: near the minimum a step's decrease of the
+    cost is second order in the step, so steps of a small fraction of a posterior sigma change
+    the cost by less than its rounding and cannot be judged by it, and TRF stops that far short
+    of the minimum.  The Gauss-Newton steps (the same Jacobian, LSMR on its column-scaled form,
+    no cost test) finish the job to the gradient's rounding, far below that (figures on the
+    multibeam problem: ``docs/history.md``).  The result is scipy's, with ``x``, ``fun``, ``jac``,
+    ``cost``, ``grad`` at the polished solution, TRF's own point as ``trf_x`` and the Gauss-Newton step
     lengths ``|J dx|`` (the step in the posterior's metric, i.e. in sigmas) as ``gauss_newton_steps``.
     """
     start = problem.x0 if x0 is None else np.asarray(x0, float)

@@ -128,16 +128,16 @@ def hub_ordering(graph: gtsam.NonlinearFactorGraph, constrained_last: Sequence[i
 
     A hub is a variable in more than ``hub_degree`` factors (default ``max(64, 4 sqrt(n_factors))``):
     a tracker's pose, latency or offset read by thousands of readings.  COLAMD's time grows
-    quadratically with such dense columns (1.8 s at 40,000 epochs with one tracker pose, 0.19 s
-    without it), so they are left out of the COLAMD problem and appended last, by increasing
+    quadratically with such dense columns (one tracker pose on a chain of N epochs makes the
+    ordering O(N^2)), so they are left out of the COLAMD problem and appended last, by increasing
     degree; that is also where they belong for fill.  Without hubs (and ``constrained_last``)
     this is exactly GTSAM's default ``Ordering.Colamd(graph)``.  Returns (ordering, hubs).
 
     Hubs also slow GTSAM's elimination: building the elimination tree walks from every
-    factor on a hub up to its root (O(N^2) on a chain: 1.8 s at N = 40,000 against 0.2 s
-    without the hub).  The solver therefore eliminates everything but the hubs first
-    (``eliminatePartialSequential``), solves the small system left on the hubs, and
-    back-substitutes (``GaussianBayesNet.optimize(given)``): the same linear solve, linear time.
+    factor on a hub up to its root (O(N^2) on a chain of N epochs).  The solver therefore
+    eliminates everything but the hubs first (``eliminatePartialSequential``), solves the small
+    system left on the hubs, and back-substitutes (``GaussianBayesNet.optimize(given)``): the same
+    linear solve, linear time.
     """
     n_factors = graph.size()
     threshold = hub_degree if hub_degree is not None else max(64, int(4 * math.sqrt(max(n_factors, 1))))

@@ -1,11 +1,12 @@
 """Run deep GTSAM work on a thread with a large stack.
 
 GTSAM's Bayes-tree algorithms recurse once per clique level, and a long chain of epochs
-makes a deep tree.  A benchmark process that smoothed 25 k, 50 k and then 100 k readings
-died with SIGSEGV in its last case; a lone 100 k run on the main thread later passed, so
-the 8 MB main stack is the suspect, not a proven cause.  A worker thread with a 1 GiB
-stack (address space, committed only as used) removes that suspect; the benchmark has
-completed since.
+makes a deep tree, so the recursion depth grows with the log.  The main thread's stack
+(8 MB by default on Linux) bounds that depth, and running out of it kills the process with
+SIGSEGV, not a Python exception.  A worker thread with a 1 GiB stack (address space,
+committed only as used) lifts the bound far beyond the logs the smoother and the replay
+take.  That the main stack was the limit is a suspicion, not a proven cause: the crash
+that led here and what was and was not established are in ``docs/history.md``.
 """
 
 from __future__ import annotations

@@ -18,8 +18,9 @@ kernels, one per piece of logic, each in the module of its concept (``*_into`` a
 ``*_step`` functions; the motion models' formulas in :mod:`lt_graph.models.motion`).  The
 numpy functions of each module and the :class:`IMMEstimator` methods call these kernels;
 :func:`run_filter` runs a whole log's loop inside compiled code with the same kernels.
-The first use in a fresh checkout compiles them (about 20 s); numba caches the machine
-code in ``__pycache__`` and later processes load it (a fraction of a second).  The cache
+The first use in a fresh checkout compiles them once; numba caches the machine code in
+``__pycache__`` and later processes load it instead (``python -m bench imm_step`` reports
+both start-ups: ``docs/benchmarks.md``).  The cache
 of this package is invalidated by an edit of any kernel source (:mod:`~lt_graph.imm._cache`).
 
 Entry point for the CLI (``lt-graph filter LOG --scene SCENE --method M --out DIR``)::

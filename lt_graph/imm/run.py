@@ -61,12 +61,12 @@ class FilterOptions:
     ``reacquire_s``: after a break in the readings (a beam break) longer than this the
     filters start afresh from the first complete reading after it, as at the start of the
     log.  Predicting through a long break and then updating with the angles linearised at
-    a prediction metres off fails: measured on the cube, after a 2 s break the first
-    updates were 3 m off with a 36 um sigma, 0.9 m off 20 ms later, right again after
-    0.1 s.  Over five placements of each break length on the cube (0.1 s after it, worst
-    case): predicting through 0.05 to 0.3 s breaks, <= 85 um and 2.8 sigma; 0.5 s, once
-    2.5 mm and 70 sigma; 0.8 s, 29 mm and 600 sigma; starting afresh, <= 70 um and 2.8
-    sigma at every length.  Default 0.3 s; None: always predict through.
+    a prediction metres off fails (eq. 12/32 with the reading model's Jacobian at the
+    prediction): the first updates land far from the path with a micrometre sigma, and
+    the filter takes many readings to recover; started afresh from the first complete
+    reading it is consistent at once, whatever the break.  Default 0.3 s, the longest
+    break through which prediction stayed consistent on the cube (figures:
+    ``docs/history.md``); None: always predict through.
 
     ``kf_psd`` (m^2/s^3), the KF baseline's white-acceleration density: a CV model must
     absorb the robot's velocity changes, 0.5 m/s within 0.25 s (2 m/s^2 ramps); with

@@ -2,7 +2,7 @@
 
 Formats spec section 3.  Names are ``<id>.<quantity>`` as in the scene file,
 values and covariances in the units of the name.  A quantity the data cannot
-determine has ``sigma`` null and a ``reason`` (issue [6/8]).
+determine has ``sigma`` null and a ``reason`` (:mod:`lt_graph.graph.determinacy`).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Monte Carlo campaigns (``lt-graph montecarlo``): is the stated uncertainty honest?
 
-Issue [8/8].  N seeds of a built-in scenario (:mod:`lt_graph.sim`) are simulated and
+N seeds of a built-in scenario (:mod:`lt_graph.sim`) are simulated and
 estimated (``filter``, ``smooth``, ``calibrate`` as the scenario allows), and the errors
 against the truth are scored with the covariances the methods state: NEES / ANEES of the
 path and of the parameters against the chi-square 95 % bands (Bar-Shalom, Li &

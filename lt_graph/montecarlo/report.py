@@ -1,4 +1,4 @@
-"""``report.html`` and ``results.json`` of Monte Carlo campaigns (issue [8/8]: is the uncertainty honest?).
+"""``report.html`` and ``results.json`` of Monte Carlo campaigns: is the stated uncertainty honest?
 
 :func:`montecarlo_report` takes one campaign or several (the three built-in scenarios) and
 writes, whole or not at all (:func:`lt_graph.io.atomic.write_text`; both documents are

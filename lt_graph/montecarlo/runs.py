@@ -49,9 +49,9 @@ FILTERS = ("imm", "rmimm", "kf", "approx")
 PROCEDURES = ("one-shot", "two-stage")
 
 #: default share of the ~35 s cube path simulated per run (5.2 s: the 3 s stand-still and about two edges),
-#: so that a campaign of 100 runs takes minutes, not hours (the smoother costs ~2 s per second of 1 kHz log).
-#: Shorter twotrackers logs (0.12: 1.2 s of motion) make the smoother's per-epoch marginals fail (GTSAM
-#: IndeterminateLinearSystem near T1's latency; the QR fallback of lt_graph.graph.marginals covers only the joint)
+#: so that a campaign of 100 runs takes minutes, not hours (the smoother's time grows linearly with the log).
+#: Much shorter twotrackers logs hold little motion to determine T1's latency; near that nearly indeterminate
+#: direction the smoother's per-epoch marginals can meet GTSAM's IndeterminateLinearSystem (docs/history.md).
 DEFAULT_DURATION_SCALE = 0.15
 
 

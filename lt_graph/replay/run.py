@@ -26,15 +26,17 @@ Warm-up: factors leave the window linearised, and a marginalised factor keeps th
 its linearisation point for good (:meth:`.smoother.LagSmoother.rebuild` cannot relinearise it).
 For an unknown the readings are curved in (a rotation: a pose, alignment or mirror parameters, a
 plane; :data:`SETTLING_KINDS`) estimated online, factors marginalised before the data determine
-it would be linearised far from its final value: on ``datasets/twotrackers`` T2's rotation is
-not determined while the target stands (3 s), and factors marginalised then, 3e-3 rad from the
-truth, left T2's pose 2.3 - 4.8 sigma off its truth at the end (the batch smoother: 0.2 - 2.2).  So
+it would be linearised far from its final value, and their frozen Jacobians would hold the
+estimate off its truth for the rest of the log: on ``datasets/twotrackers`` T2's rotation is not
+determined while the target stands (its first 3 s), and factors marginalised then left T2's pose
+several sigma off its truth at the end, where the batch smoother's is within its sigma.  So
 nothing leaves the window until every such unknown's marginal sigma is below
 :data:`.smoother.SETTLED_SIGMA` with no rebuild pending, or ``settle_max_s`` of log time have
 passed (then the window is relinearised at the current estimate); then the due epochs leave.  While
 warming up, a rebuild waits until an unknown has moved by more than its own marginal sigma.
-Measured there: settled at 6.6 s (window 11,900 epochs), T2's pose then equal to the batch
-smoother's to 0.01 sigma.  The lag holds from then on; ``path.csv``'s first rows come late.
+The warm-up ends once the motion has determined the unknowns (on ``datasets/twotrackers``, a few
+seconds into the motion, T2's pose then as the batch smoother's; figures: ``docs/history.md``).
+The lag holds from then on; ``path.csv``'s first rows come late.
 
 Interruption: SIGINT and SIGTERM set a flag that the loop checks after each batch (the work
 runs on a large-stack thread, as the batch smoother's, because the Bayes-tree recursions
@@ -81,8 +83,9 @@ from .writer import PathAppender, format_rows
 __all__ = ["ReplayOptions", "ReplaySummary", "replay"]
 
 #: an interval factor's largest whitened coefficient above which Cholesky is not used (its square is the
-#: scale of the normal equations' largest entries).  Measured: the cube's intervals (1 ms; CV 1.1e7, CA 1.3e8)
-#: factorise; twotrackers' CV intervals of 0.12 ms (2.6e8) make ISAM2's Cholesky fail (indeterminate system)
+#: scale of the normal equations' largest entries).  Set between the cube's intervals (1 ms; CV 1.1e7, CA 1.3e8),
+#: which ISAM2's Cholesky factorises, and twotrackers' CV intervals of 0.12 ms (2.6e8), on which it meets an
+#: indeterminate system
 STIFF_FOR_CHOLESKY = 1.5e8
 #: unknowns in which the readings are curved (rotations): estimated online, they ask for a warm-up (module
 #: docstring) and for QR (:func:`_ill_conditioned`)
@@ -183,9 +186,9 @@ def _ill_conditioned(model: ReplayModel) -> bool:
     """Unknowns whose Cholesky pivots can cancel: a tracker pose, alignment or mirror parameters, a plane.
 
     Their information from thousands of readings dwarfs that of their prior-only directions (a second tracker's
-    pose at standstill, a mirror parameter the path hardly excites): measured, ISAM2's Cholesky met an
-    "indeterminate" system within the first second on ``datasets/twotrackers`` and on three trackers with a
-    common trigger; QR (which does not square the condition number) runs them.  Latencies and range offsets
+    pose at standstill, a mirror parameter the path hardly excites): ISAM2's Cholesky, which squares the
+    condition number, meets an "indeterminate" system on them early in the log (``datasets/twotrackers``,
+    three trackers with a common trigger); QR does not square it and runs them.  Latencies and range offsets
     alone factorise (the cube).
     """
     return any(u.kind in SETTLING_KINDS for u in model.base.unknowns)
@@ -233,7 +236,8 @@ class _Run:
         interrupted = False
         parameters = None
         # the garbage collector's full passes would scan every object of the process (numba's, gtsam's ...) each
-        # few thousand epochs: 35 us per epoch on the cube; frozen, they scan what the replay made since
+        # few thousand epochs, a cost per epoch that grows with the process; frozen, they scan only what the replay
+        # made since (figures: docs/history.md)
         gc.collect()
         gc.freeze()
         failed = True
@@ -348,8 +352,9 @@ class _Run:
     def _epochs(self, batch: Log, graph, values, lookahead=()) -> tuple[range, np.ndarray, list[int]]:
         """The batch's new epochs: states, their initial values, motion factors (the first: its prior); and the
         states ISAM2 may relinearise now: the previous batch's, which have seen one period of later data
-        (relinearising them matters: at the IMM's velocities the latency's Jacobian ``-J v`` is off, and without
-        it the cube's RMSE is 10 um instead of 7.6 um)."""
+        (relinearising them matters: at the IMM's velocities the latency's Jacobian ``-J v`` (Ulrich eq. 31) is
+        off, and a state kept at its IMM linearisation point leaves a visible bias in the path; figures:
+        ``docs/history.md``)."""
         moving = batch.kinematic
         relinearizable, self._relinearize_next = self._relinearize_next, []
         if not moving.any():

@@ -1,26 +1,17 @@
 """The fixed-lag smoother: a window of epoch states over ISAM2, instrument unknowns kept for good.
 
 Why ISAM2 driven from here and not ``gtsam.IncrementalFixedLagSmoother`` (IFLS) nor our Python
-Levenberg-Marquardt over the window.  Measured (``python -m bench replay``: 10 s of the cube, one
-tracker at 1 kHz, lag 0.5 s, updates every 0.2 s, the same factors and the same replay around them,
-each solver's linearization point held as ``shared/notes/gtsam-python.md`` section 1 says -- without
-it every callback copies the window), CPU time per epoch of the whole replay (a quiet moment; with
-the machine loaded, 278 and 368 us):
-
-=========================================  ===============  ===========  ==============
-candidate                                  CPU us / epoch   x real time  RMSE, ANEES
-=========================================  ===============  ===========  ==============
-this window over ISAM2                     248              4.0          7.35 um, 2.38
-IFLS                                       327              3.1          7.34 um, 2.37
-Python LM over the window (not built)      > 600 (est.)     < 1.7
-=========================================  ===============  ===========  ==============
-
-The LM estimate: every update relinearises the whole window (700 epochs x 2 factors x ~12 us, at least
-two linearisations per solve) and marginalises by a Schur complement besides: about 60 ms per 200
-epochs before any elimination.  IFLS re-eliminates every clique between the marginalised states and the
+Levenberg-Marquardt over the window: the work per update, with each solver's linearization point held
+as ``shared/notes/gtsam-python.md`` section 1 says (without it every callback copies the window).  Our
+LM would relinearise the whole window at every update (a Python callback per factor, at least two
+linearisations per solve) and marginalise by a Schur complement besides: O(window) Python work per
+update before any elimination.  IFLS re-eliminates every clique between the marginalised states and the
 root at every update (it constrains them first and marks them for re-elimination so that they become
 leaves): O(window) per update.  Here the Bayes tree is kept in time order instead, so the oldest epochs
-always are its leaves and ``ISAM2.marginalizeLeaves`` removes them without re-elimination:
+always are its leaves and ``ISAM2.marginalizeLeaves`` removes them without re-elimination.
+``python -m bench replay`` measures this window against IFLS fed the same factors, with the same replay
+around them (``docs/benchmarks.md``; the figures that chose it: ``docs/history.md``).
+
 
 * **Ordering** (``constrainedKeys``): each update's new states get one constraint group each, in
   time order, after the window's newest states that may be relinearised (also one group each, and
@@ -47,7 +38,7 @@ always are its leaves and ``ISAM2.marginalizeLeaves`` removes them without re-el
 * **Estimates**: full back-substitution at every update (wildfire threshold 0, so the oldest epochs'
   deltas are current when they leave); an epoch's value is ``calculateEstimateVector(key)``, its
   covariance ``marginalCovariance(key)`` (the first query of an update walks the tree from the root,
-  about 17 us per window epoch; the next ones reuse its cached separator marginals, about 15 us each).
+  in time linear in the window; the next ones reuse its cached separator marginals, a constant each).
 * ``findUnusedFactorSlots``: removed factors' slots are reused, so memory stays flat.
 """
 
@@ -71,10 +62,10 @@ _POSITION_BLOCK = np.ix_(_POSITION, _POSITION)
 
 #: tangent-space change of a persistent variable (by symbol) since its linearisation that asks for a rebuild.
 #: The factors marginalised meanwhile keep the Jacobians of the old point, so the rotations' threshold is set by
-#: what the estimates show, measured on ``datasets/twotrackers`` (T2's pose estimated online, lag 0.5 s):
-#: 3e-4 rad: 3 rebuilds, RMSE 5.95 um, T2's position 11 sigma off its truth at the end; 3e-5 rad: 6 rebuilds,
-#: 5.76 um, 3 sigma (the batch smoother: 5.99 um, 1 sigma); the rebuilds cost nothing measurable there.
-#: (A pose's tangent holds its rotation in rad and its translation in m: either may trigger.)  Translations,
+#: what the estimates show on ``datasets/twotrackers`` (T2's pose estimated online, lag 0.5 s): at 3e-5 rad T2's
+#: pose ends within a few sigma of its truth, at ten times that several times further off, and the few extra
+#: rebuilds cost little (figures: docs/history.md).  (A pose's tangent holds its rotation in rad and its
+#: translation in m: either may trigger.)  Translations,
 #: offsets and latencies enter the readings (nearly) linearly: their limits are loose.
 REBUILD_DELTA = {"T": 3e-5, "a": 3e-5, "g": 3e-5, "n": 3e-5, "p": 1e-4, "l": 1e-3, "o": 1e-2}
 
@@ -266,7 +257,7 @@ class LagSmoother:
 
     def unsettled(self) -> list[int]:
         """The persistent variables of a kind in :data:`SETTLED_SIGMA` whose marginal sigma is above it (one
-        marginal query each: a walk of the Bayes tree from the root, ~17 us per window epoch)."""
+        marginal query each: a walk of the Bayes tree from the root, linear in the window)."""
         out = []
         for key in self.persistent:
             limit = SETTLED_SIGMA.get(chr(gtsam.Symbol(key).chr()))

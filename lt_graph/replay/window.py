@@ -14,10 +14,10 @@
   once and leaves once, in time order.
 * **Period** (:func:`update_period`): ``lag / 2.5``, clipped to [``MIN_PERIOD_S``,
   ``MAX_PERIOD_S``].  A shorter period costs more updates, each with a fixed part (the
-  marginal covariance of the oldest epoch walks the Bayes tree from the root, about 17 us
-  per epoch of the window, then 15 us per further epoch): measured on the cube at lag
-  0.5 s, CPU time per epoch for the covariances 98 us with ``lag / 5``, 65 us with
-  ``lag / 2.5``; a longer one delays the emission (an epoch leaves between ``lag`` and
+  marginal covariance of the oldest epoch walks the Bayes tree from the root, in time linear
+  in the window; the further epochs' covariances reuse that walk): halving the period to
+  ``lag / 5`` makes the covariances' CPU time per epoch markedly larger (figures:
+  ``docs/history.md``); a longer one delays the emission (an epoch leaves between ``lag`` and
   ``1.4 lag`` after its stamp).  ``MAX_PERIOD_S`` keeps the output flushed at least once per
   second of log time.
 """

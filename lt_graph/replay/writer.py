@@ -1,8 +1,8 @@
 """``path.csv`` written as the replay goes: a file that is valid CSV with whole rows at every instant.
 
-Formats spec section 3 (columns, number formats of :func:`lt_graph.io.path.write_path`), and
-issue [7/8]: "interrupting (Ctrl-C, SIGTERM) or a crash leaves a valid ``path.csv`` holding
-everything emitted so far".  The design, and why it survives ``kill -9``:
+Formats spec section 3 (columns, number formats of :func:`lt_graph.io.path.write_path`).  The
+contract: interrupting the replay (Ctrl-C, SIGTERM) or a crash leaves a valid ``path.csv`` holding
+everything emitted so far.  The design, and why it survives ``kill -9``:
 
 1. **Header**: ``path.csv`` is created whole, header only, by a temporary file and a rename
    (:func:`lt_graph.io.atomic.atomic_open`): from then on the name holds a valid (empty) path.

@@ -1,4 +1,7 @@
-"""Report sections of a self-calibration (issue [6/8]): plane residuals, fig. 11/12's curve, parameters, observability."""
+"""Report sections of a self-calibration (Zhuang et al. section 3).
+
+Plane residuals, fig. 11/12's curve, parameters, observability.
+"""
 
 from __future__ import annotations
 

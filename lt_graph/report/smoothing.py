@@ -1,4 +1,4 @@
-"""Report sections of the joint batch smoother (issue [5/8]): path, sigma, parameters, correlations, residuals."""
+"""Report sections of the joint batch smoother: path, sigma, parameters, correlations, residuals."""
 
 from __future__ import annotations
 

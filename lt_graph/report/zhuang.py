@@ -44,7 +44,7 @@ What :func:`run_study` computes, for every seed ``s`` and number ``n`` of points
 
 :func:`zhuang_section` adds the figures, the table and the comparison with the paper to a
 :class:`~lt_graph.report.html.Report`; :data:`DEMO_CONFIG` is a reduced configuration for the
-demo (about 20 s).
+demo (one seed, three sizes: the study's shape at a fraction of its cost).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Faults injected into a simulated (or any) log: beam breaks and outliers (issue [8/8], robustness).
+"""Faults injected into a simulated (or any) log: beam breaks and outliers, to test robustness.
 
 Pure functions: they take a :class:`~lt_graph.io.log.Log` (or a
 :class:`~lt_graph.sim.Simulation`) and a ``numpy.random.Generator`` and return a new

@@ -1,7 +1,7 @@
 """``simulate twotrackers``: the cube run read by two trackers at their own rates and latencies.
 
-Issue [5/8]'s test of the 4D path: the second tracker's pose and latency are
-unknowns of the graph, and its readings interleave with the first's.
+The test of the 4D path (position and time) estimated jointly with the instruments: the second
+tracker's pose and latency are unknowns of the graph, and its readings interleave with the first's.
 
 * **Path**: the cube run of :mod:`lt_graph.sim.cube` (edges and semicircles).
 * **T1**: as in ``cube``: the reference (world) frame, 1 kHz from t = 0,
