@@ -244,22 +244,12 @@ class _Run:
         try:
             for block in time_ordered(self.log_path, self.scene, self.survey.trackers, self.options.block_rows,
                                       self.survey.time_sorted):
-                for batch in self.batcher.push(block):
-                    self._batch(batch)
-                    if self.stop.is_set():
-                        break
+                self.feed(block)
                 if self.stop.is_set():
                     interrupted = True
                     break
             if not interrupted:
-                for batch in self.batcher.finish():
-                    self._batch(batch, final=True)
-                if self._ahead is not None and len(self._ahead):  # (no last batch took them)
-                    self._process(self._ahead, np.zeros(0), True)
-                    self._ahead = None
-                self._flush_deferred()
-                self._emit(self.window.drain(), marginalize=False)
-                parameters = self._parameters()
+                parameters = self.finish()
             failed = False
         finally:
             gc.unfreeze()
@@ -270,6 +260,24 @@ class _Run:
                 self.writer.close()
             self._progress(force=True)
         return self._summary(interrupted, parameters)
+
+    def feed(self, block: Log) -> None:
+        """Rows in time order (after the rows fed before): the batches they complete go into the window."""
+        for batch in self.batcher.push(block):
+            self._batch(batch)
+            if self.stop.is_set():
+                break
+
+    def finish(self) -> ParameterSet | None:
+        """The end of the log: the last batch, then every epoch still in the window; the unknowns' estimates."""
+        for batch in self.batcher.finish():
+            self._batch(batch, final=True)
+        if self._ahead is not None and len(self._ahead):  # (no last batch took them)
+            self._process(self._ahead, np.zeros(0), True)
+            self._ahead = None
+        self._flush_deferred()
+        self._emit(self.window.drain(), marginalize=False)
+        return self._parameters()
 
     def _batch(self, batch: Log, final: bool = False) -> None:
         if self.front is not None:
@@ -423,7 +431,7 @@ class _Run:
                 (self._modes[i + 1] if len(self._modes) > i + 1 and self._modes[i + 1] is not None else "cv")
             modes[i, MODE_NAMES.index(mode)] = 1.0
         times = self.window.times(numbers.start, numbers.stop)
-        self.writer.add(format_rows(times, states[:, _POSITION], states[:, _VELOCITY], covariance, modes))
+        self.writer.add_epochs(times, states[:, _POSITION], states[:, _VELOCITY], covariance, modes)
         if marginalize:
             smoother.marginalize(count)
         for _ in range(count):

@@ -90,6 +90,10 @@ class PathAppender:
     def add(self, rows: list[bytes]) -> None:
         self._pending.extend(rows)
 
+    def add_epochs(self, time_s, position_m, velocity_m_s, covariance_m2, modes) -> None:
+        """Epochs as arrays (:func:`format_rows`' arguments), formatted into pending rows."""
+        self.add(format_rows(time_s, position_m, velocity_m_s, covariance_m2, modes))
+
     def flush(self, log_time_s: float | None = None) -> None:
         """Write the pending rows; ``fsync`` when ``log_time_s`` passed the interval since the last one."""
         if self._fd is None:

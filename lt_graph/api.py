@@ -1,0 +1,232 @@
+"""The public Python API: what ``lt-graph`` does, callable from scripts and notebooks.
+
+``import lt_graph as lt`` and::
+
+    log, scene = lt.read("log.csv", "scene.toml")        # validated, SI; lt.InputError on bad input
+    result = lt.smooth(log, scene)                        # the path and every unknown, with marginals
+    result.path.time_s, result.path.position_m, result.path.covariance_m2
+    result.parameters["T2.position_m"].value, result.parameters["T2.position_m"].sigma
+    result.covariance("T2.position_m", "T2.latency_s")    # joint block in the scene's coordinates
+    result.warnings                                       # what the data do not determine
+    result.write("out/")                                  # path.csv, parameters.json, report.html
+    cal = lt.calibrate(log, scene)                        # the same, plus cal.observability
+    obs = lt.observability(log, scene)                    # rank, condition number, named null space
+    replay = lt.Replay(scene, lag_s=0.5)                  # replay.push(rows) -> epochs that left the window
+
+Every function is silent unless ``progress=True`` (then progress goes to stderr), runs GTSAM's
+recursions on a large-stack thread itself, and reports covariances in the scene's coordinates
+(positions in m, rotations as roll-pitch-yaw in degrees, latencies in s), not in GTSAM's
+tangent spaces.  The command line (:mod:`lt_graph.cli`) is a thin layer over these functions.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .graph.observability import Observability
+from .io.atomic import write_text
+from .io.inputs import read_inputs
+from .io.parameters import write_parameters
+from .io.path import write_path
+from .types import Log, ParameterSet, PathEstimate, Scene
+
+__all__ = ["read", "smooth", "calibrate", "observability", "Result", "ObservabilityResult"]
+
+
+@dataclass(frozen=True, eq=False)
+class ObservabilityResult:
+    """What the data determine: the measurement Jacobian's rank over the named parameter components
+    (Zhuang section 4), its singular values and condition number, and each null direction by name.
+
+    ``null_space`` holds one ``{component name: coefficient}`` per undetermined direction (a
+    unit vector in the parameters' scaled coordinates); ``notes`` says which gauge a direction
+    is, where it is one, and what else could not be analysed.
+    """
+
+    rank: int
+    n_parameters: int
+    condition_number: float
+    singular_values: np.ndarray
+    names: tuple[str, ...]
+    null_space: tuple[dict[str, float], ...]
+    notes: tuple[str, ...] = ()
+
+    @classmethod
+    def of(cls, analysis: Observability | None) -> "ObservabilityResult":
+        if analysis is None:
+            return cls(0, 0, float("inf"), np.zeros(0), (), ())
+        notes = tuple(n for n in analysis.direction_notes if n) + tuple(analysis.notes)
+        return cls(analysis.rank, analysis.n_parameters, analysis.condition_number,
+                   np.asarray(analysis.singular_values, float), tuple(analysis.names), tuple(analysis.directions),
+                   notes)
+
+    def to_json(self) -> dict:
+        """``observability.json`` (formats: ``lt-graph observability v1``)."""
+        return {"format": "lt-graph observability v1", "n_parameters": self.n_parameters, "rank": self.rank,
+                "condition_number": self.condition_number if np.isfinite(self.condition_number) else None,
+                "singular_values": [float(s) for s in self.singular_values],
+                "unobservable": [{"direction": {k: round(v, 6) for k, v in d.items()}} for d in self.null_space]
+                + [{"direction": {}, "note": note} for note in self.notes]}
+
+    def write(self, out_dir: str | os.PathLike) -> Path:
+        path = Path(out_dir) / "observability.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text(path, json.dumps(self.to_json(), indent=1) + "\n")
+        return path
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """The outcome of :func:`smooth` or :func:`calibrate`.
+
+    ``path``: the smoothed epochs (None for static readings); ``parameters``: every estimated
+    non-path quantity by name (``T2.position_m``, ``T2.rotation_rpy_deg``, ``T1.latency_s``,
+    ``T1.range_offset_m``, ``T1.alignment.<name>``, ``P1.normal``, ...), with value, sigma and
+    covariance; ``warnings``: what the data do not determine; ``observability``: of the
+    unknowns at the solution (calibrate: always; smooth: when it has unknowns); ``details``: the
+    underlying smoother or calibration result (graph, values, timings) for further analysis.
+    """
+
+    path: PathEstimate | None
+    parameters: ParameterSet
+    warnings: tuple[str, ...]
+    observability: ObservabilityResult | None
+    details: object
+    log: Log = field(repr=False)
+    scene: Scene = field(repr=False)
+    kind: str = "smooth"  # "smooth" | "calibrate"
+    options: object = field(default=None, repr=False)  # the smoother's or calibration's options
+
+    @property
+    def points(self) -> dict[str, np.ndarray] | None:
+        """Calibrate: the estimated static points (world frame, m) by their id in the log."""
+        estimated = getattr(self.details, "points", None)
+        if estimated is None:
+            return None
+        return {self.log.point_ids[j]: np.asarray(p, float) for j, p in estimated.items()}
+
+    def covariance(self, *names: str) -> np.ndarray:
+        """The joint covariance of the named quantities, in the order given, each with all its components
+        (``"T2.position_m"`` is three rows; ``"T2.position_m[2]"`` one), in the scene's units."""
+        all_names = list(self.details.covariance_names)
+        index = {name: i for i, name in enumerate(all_names)}
+        rows = []
+        for name in names:
+            if name in index:
+                rows.append(index[name])
+                continue
+            components = [i for i, n in enumerate(all_names) if n.startswith(name + "[")]
+            if not components:
+                known = sorted({n.split("[")[0] for n in all_names})
+                raise KeyError(f"{name!r} is not an estimated quantity; estimated: {', '.join(known) or 'none'}")
+            rows += components
+        matrix = np.asarray(self.details.covariance, float)
+        return matrix[np.ix_(rows, rows)]
+
+    def write(self, out_dir: str | os.PathLike, *, title: str | None = None) -> list[Path]:
+        """``path.csv`` (smooth), ``parameters.json``, ``observability.json`` (calibrate), ``report.html``;
+        each written to a temporary name and renamed.  Returns the paths written."""
+        from .report.html import Report
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        written = []
+        if self.path is not None:
+            write_path(out / "path.csv", self.path)
+            written.append(out / "path.csv")
+        write_parameters(out / "parameters.json", self.parameters)
+        written.append(out / "parameters.json")
+        source = Path(self.log.source).name if self.log.source else "log"
+        if self.kind == "calibrate":
+            from .graph.calibration import residual_curve
+            from .report.calibration import calibration_sections
+
+            written.append((self.observability or ObservabilityResult.of(None)).write(out))
+            # the residual against the number of points (Zhuang fig. 11 / 12), when the points lie on planes
+            curve = residual_curve(self.log, self.scene, self.options) if self.log.plane_ids else None
+            report = Report(title or f"lt-graph calibrate: {source}", f"Self-calibration of {source} "
+                            f"({self.options.procedure}, {self.options.measurements}).")
+            calibration_sections(report, self.details, self.log, source, curve)
+        else:
+            from .report.smoothing import smoother_sections
+
+            report = Report(title or f"lt-graph smooth: {source}", f"Joint batch smoothing of {source}.")
+            smoother_sections(report, self.details, source)
+        report.write(out / "report.html")
+        written.append(out / "report.html")
+        return written
+
+
+def read(log_path: str | os.PathLike, scene_path: str | os.PathLike) -> tuple[Log, Scene]:
+    """Read a log and its scene, validated against each other and converted to SI.
+
+    Raises :class:`InputError` (``FILE:LINE: what is wrong``, or the scene's key path) on bad input.
+    """
+    inputs = read_inputs(log_path, scene_path)
+    return inputs.log, inputs.scene
+
+
+def smooth(log: Log, scene: Scene, *, strategy: str = "viterbi", robust: str | None = None,
+           gap_epoch_s: float | None = None, progress: bool = False, options=None) -> Result:
+    """Joint batch smoothing of the path and every unknown of the scene, with marginals.
+
+    ``strategy``: how the motion modes are chosen (``viterbi`` or ``imm``); ``robust``: a robust loss
+    on the readings (``huber`` / ``cauchy``); ``gap_epoch_s``: path epochs at most that far apart through
+    beam breaks; ``options``: a full :class:`lt_graph.graph.smoother.SmootherOptions` (the keywords
+    above override its fields).
+    """
+    from .graph.smoother import SmootherOptions, smooth as smooth_graph
+
+    options = replace(options or SmootherOptions(), strategy=strategy, robust=robust, gap_epoch_s=gap_epoch_s,
+                      progress=progress)
+    result = smooth_graph(log, scene, options)
+    observability = ObservabilityResult.of(result.observability) if result.observability is not None else None
+    return Result(result.path, result.parameters, tuple(result.warnings), observability, result, log, scene,
+                  options=options)
+
+
+def _require_static(log: Log) -> None:
+    if log.kinematic.any():
+        first = int(log.line[log.kinematic][0]) if log.line is not None else None
+        raise InputError(log.source or "log", "has kinematic readings (rows without a point): calibrate and "
+                         "observability take static readings of points; use smooth for a moving target", first)
+
+
+def calibrate(log: Log, scene: Scene, *, procedure: str = "one-shot", measurements: str = "angles-and-distance",
+              progress: bool = False, options=None) -> Result:
+    """Self-calibration from static readings of points (Zhuang et al. section 3): tracker poses, beam-length
+    offsets, alignment or mirror parameters, planes known or free, and the points themselves.
+
+    ``procedure``: ``one-shot`` or ``two-stage``; ``measurements``: ``angles-and-distance`` or ``distance``.
+    """
+    from .graph.calibration import CalibrationOptions, calibrate as calibrate_graph
+
+    _require_static(log)
+    options = replace(options or CalibrationOptions(), procedure=procedure, measurements=measurements,
+                      progress=progress)
+    result = calibrate_graph(log, scene, options)
+    return Result(None, result.parameters, tuple(result.warnings), ObservabilityResult.of(result.observability),
+                  result, log, scene, kind="calibrate", options=options)
+
+
+def observability(log: Log, scene: Scene, *, measurements: str = "angles-and-distance") -> ObservabilityResult:
+    """What the readings of static points can determine at the scene's values, without solving: the
+    measurement Jacobian's rank over the named unknowns and its null space (Zhuang section 4)."""
+    from .graph.build import build
+    from .graph.calibration import target_points
+    from .graph.model_observability import observability_of
+    from .graph.stack import with_large_stack
+
+    _require_static(log)
+
+    def analyse():
+        model = build(log, scene, initial_points=target_points(log, scene), angles=measurements != "distance")
+        return observability_of(model, model.initial, scene)
+
+    return ObservabilityResult.of(with_large_stack(analyse))
