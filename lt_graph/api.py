@@ -45,8 +45,8 @@ class ObservabilityResult:
     (Zhuang section 4), its singular values and condition number, and each null direction by name.
 
     ``null_space`` holds one ``{component name: coefficient}`` per undetermined direction (a
-    unit vector in the parameters' scaled coordinates); ``notes`` says which gauge a direction
-    is, where it is one, and what else could not be analysed.
+    unit vector in the parameters' scaled coordinates); ``direction_notes`` says which gauge each
+    direction is, where it is one (else None); ``notes`` what else could not be analysed.
     """
 
     rank: int
@@ -55,24 +55,36 @@ class ObservabilityResult:
     singular_values: np.ndarray
     names: tuple[str, ...]
     null_space: tuple[dict[str, float], ...]
+    direction_notes: tuple[str | None, ...] = ()
     notes: tuple[str, ...] = ()
 
     @classmethod
     def of(cls, analysis: Observability | None) -> "ObservabilityResult":
         if analysis is None:
             return cls(0, 0, float("inf"), np.zeros(0), (), ())
-        notes = tuple(n for n in analysis.direction_notes if n) + tuple(analysis.notes)
+        notes = tuple(analysis.direction_notes) + (None,) * (len(analysis.directions) - len(analysis.direction_notes))
         return cls(analysis.rank, analysis.n_parameters, analysis.condition_number,
                    np.asarray(analysis.singular_values, float), tuple(analysis.names), tuple(analysis.directions),
-                   notes)
+                   notes, tuple(analysis.notes))
+
+    def describe(self) -> list[str]:
+        """Each undetermined direction in words (its gauge's name where it is one), then the notes."""
+        from .graph.observability import describe
+
+        return [note or describe(d) for d, note in zip(self.null_space, self.direction_notes)] + list(self.notes)
 
     def to_json(self) -> dict:
         """``observability.json`` (formats: ``lt-graph observability v1``)."""
+        unobservable = []
+        for direction, note in zip(self.null_space, self.direction_notes):
+            entry = {"direction": {k: round(v, 6) for k, v in direction.items()}}
+            if note:
+                entry["note"] = note
+            unobservable.append(entry)
         return {"format": "lt-graph observability v1", "n_parameters": self.n_parameters, "rank": self.rank,
                 "condition_number": self.condition_number if np.isfinite(self.condition_number) else None,
                 "singular_values": [float(s) for s in self.singular_values],
-                "unobservable": [{"direction": {k: round(v, 6) for k, v in d.items()}} for d in self.null_space]
-                + [{"direction": {}, "note": note} for note in self.notes]}
+                "unobservable": unobservable + [{"direction": {}, "note": note} for note in self.notes]}
 
     def write(self, out_dir: str | os.PathLike) -> Path:
         path = Path(out_dir) / "observability.json"

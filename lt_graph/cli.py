@@ -12,6 +12,7 @@ import sys
 import traceback
 from pathlib import Path
 
+from . import __version__
 from .errors import InputError
 
 
@@ -94,97 +95,41 @@ def _filter(args) -> None:
 
 
 def _smooth(args) -> None:
-    from .graph.smoother import SmootherOptions, smooth
-    from .io.inputs import read_inputs
-    from .io.parameters import write_parameters
-    from .io.path import write_path
-    from .report.html import Report
-    from .report.smoothing import smoother_sections
+    from . import api
 
-    inputs = read_inputs(args.log, args.scene)
-    options = SmootherOptions(strategy=args.strategy, robust=args.robust, gap_epoch_s=args.gap_epochs)
-    result = smooth(inputs.log, inputs.scene, options)
+    log, scene = api.read(args.log, args.scene)
+    result = api.smooth(log, scene, strategy=args.strategy, robust=args.robust, gap_epoch_s=args.gap_epochs,
+                        progress=True)
     _warn(result.warnings)
     out = Path(args.out)
-    written = []
-    if result.path is not None:
-        write_path(out / "path.csv", result.path)
-        written.append(out / "path.csv")
-    write_parameters(out / "parameters.json", result.parameters)
-    written.append(out / "parameters.json")
+    written = result.write(out, title=f"lt-graph smooth: {args.log}")
     if args.robust:
         from .graph.downweighting import reading_weights, write_residuals
 
-        write_residuals(out / "residuals.csv", reading_weights(result, inputs.log), inputs.log)
-        written.append(out / "residuals.csv")
-    report = Report(f"lt-graph smooth: {args.log}", f"Joint batch smoothing of {args.log} with {args.scene}.")
-    smoother_sections(report, result, Path(args.log).name)
-    report.write(out / "report.html")
-    written.append(out / "report.html")
+        write_residuals(out / "residuals.csv", reading_weights(result.details, log), log)
+        written.insert(-1, out / "residuals.csv")
     for path in written:
         print(path)
 
 
-def _static_inputs(args):
-    from .io.inputs import read_inputs
-
-    inputs = read_inputs(args.log, args.scene)
-    if inputs.log.kinematic.any():
-        first = int(inputs.log.line[inputs.log.kinematic][0]) if inputs.log.line is not None else None
-        raise InputError(args.log, "has kinematic readings (rows without a point): calibrate and observability take "
-                         "static readings of points; use smooth for a moving target", first)
-    return inputs
-
-
 def _calibrate(args) -> None:
-    from .graph.calibration import CalibrationOptions, calibrate, residual_curve
-    from .io.atomic import write_text
-    from .io.parameters import write_parameters
-    from .report.calibration import calibration_sections
-    from .report.html import Report
-    import json
+    from . import api
 
-    inputs = _static_inputs(args)
-    options = CalibrationOptions(procedure=args.procedure, measurements=args.measurements)
-    result = calibrate(inputs.log, inputs.scene, options)
+    log, scene = api.read(args.log, args.scene)
+    result = api.calibrate(log, scene, procedure=args.procedure, measurements=args.measurements, progress=True)
     _warn(result.warnings)
-    curve = residual_curve(inputs.log, inputs.scene, options) if inputs.log.plane_ids else None
-    report = Report(f"lt-graph calibrate: {args.log}", f"Self-calibration of {args.log} with {args.scene} "
-                    f"({args.procedure}, {args.measurements}).")
-    calibration_sections(report, result, inputs.log, Path(args.log).name, curve)
-    out = Path(args.out)
-    write_parameters(out / "parameters.json", result.parameters)
-    write_text(out / "observability.json", json.dumps(result.observability.to_json() if result.observability else
-                                                      {"format": "lt-graph observability v1", "n_parameters": 0,
-                                                       "rank": 0, "condition_number": None, "singular_values": [],
-                                                       "unobservable": []}, indent=1) + "\n")
-    report.write(out / "report.html")
-    for name in ("parameters.json", "observability.json", "report.html"):
-        print(out / name)
+    for path in result.write(args.out, title=f"lt-graph calibrate: {args.log}"):
+        print(path)
 
 
 def _observability(args) -> None:
-    from .graph.build import build
-    from .graph.calibration import target_points
-    from .graph.model_observability import observability_of
-    from .graph.stack import with_large_stack
-    from .io.atomic import write_text
-    import json
+    from . import api
 
-    inputs = _static_inputs(args)
-    log, scene = inputs.log, inputs.scene
-
-    def analyse():
-        model = build(log, scene, None, None, None, target_points(log, scene), angles=args.measurements != "distance")
-        return observability_of(model, model.initial, scene)
-
-    result = with_large_stack(analyse)
-    for i, direction in enumerate(result.directions):
-        note = result.direction_notes[i] if i < len(result.direction_notes) else None
-        print(f"lt-graph: warning: not determined by the data: {note or direction}", file=sys.stderr)
-    out = Path(args.out)
-    write_text(out / "observability.json", json.dumps(result.to_json(), indent=1) + "\n")
-    print(out / "observability.json")
+    log, scene = api.read(args.log, args.scene)
+    result = api.observability(log, scene, measurements=args.measurements)
+    for text in result.describe():
+        print(f"lt-graph: warning: not determined by the data: {text}", file=sys.stderr)
+    print(result.write(args.out))
 
 
 def _replay(args) -> None:
@@ -264,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .sim import SCENARIOS
 
     parser = argparse.ArgumentParser(prog="lt-graph", description="Laser-tracker metrology in a factor graph.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = commands.add_parser("simulate", help="write log.csv, scene.toml, truth.csv for a built-in scenario",

@@ -212,3 +212,13 @@ def test_montecarlo_writes_report_and_refuses_bad_options(tmp_path, capsys):
     assert code == 0 and (out / "report.html").exists() and (out / "results.json").exists()
     code, _, err = run(["montecarlo", "multibeam", "--runs", "2", "--duration", "0.5", "--out", tmp_path / "x"], capsys)
     assert code == 2 and not (tmp_path / "x").exists()
+
+
+def test_version_is_the_package_version(capsys):
+    import lt_graph
+    from lt_graph.cli import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out.strip() == f"lt-graph {lt_graph.__version__}"
