@@ -112,7 +112,7 @@ def run(quick: bool = False) -> None:
         t_ref, reference = _best(lambda: solve(problem))
         t_ref_cov, theirs = _best(lambda: covariance(reference.jac))
 
-        t_build, model = _best(lambda: build(log, scene, None, None, None, initial_points(log, scene)))
+        t_build, model = _best(lambda: build(log, scene, initial_points=initial_points(log, scene)))
         t_ours, result = _best(lambda: optimize(model.graph, model.initial, PARAMS))
         keys = [KEY_OF[b.kind](b.index) for b in problem.blocks]
         t_ours_cov, joint = _best(lambda: Marginals(model.graph, result.values).joint(keys).matrix)

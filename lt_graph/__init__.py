@@ -16,14 +16,32 @@ IMM front end; ``factors/`` the GTSAM factors; ``lt_graph.graph`` builds and sol
 outputs; ``lt_graph.cli`` is the thin command-line layer over this API.
 """
 
-from .api import ObservabilityResult, Result, calibrate, observability, read, smooth
-from .errors import InputError
-from .models.instruments import INSTRUMENTS, InstrumentModel
-from .replay.memory import Replay
-from .types import Log, ParameterEstimate, ParameterSet, PathEstimate, PlaneSpec, Scene, TrackerSpec
-
 __version__ = "0.1.0"
 
-__all__ = ["read", "smooth", "calibrate", "observability", "Replay", "Result", "ObservabilityResult",
-           "InputError", "Log", "Scene", "TrackerSpec", "PlaneSpec", "PathEstimate", "ParameterEstimate",
-           "ParameterSet", "InstrumentModel", "INSTRUMENTS", "__version__"]
+# name -> module: the API is imported on first use, so that importing a low layer (``lt_graph.models``, as
+# ``factors/`` does) does not pull in the graph layer that builds on ``factors/`` (no import cycle), and
+# ``lt-graph --help`` does not load GTSAM
+_EXPORTS = {
+    "read": "api", "smooth": "api", "calibrate": "api", "observability": "api", "Result": "api",
+    "ObservabilityResult": "api", "Replay": "replay.memory", "InputError": "errors",
+    "Log": "types", "Scene": "types", "TrackerSpec": "types", "PlaneSpec": "types", "PathEstimate": "types",
+    "ParameterEstimate": "types", "ParameterSet": "types",
+    "InstrumentModel": "models.instruments", "INSTRUMENTS": "models.instruments",
+}
+
+__all__ = list(_EXPORTS) + ["__version__"]
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'lt_graph' has no attribute {name!r}")
+    from importlib import import_module
+
+    value = getattr(import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -12,7 +12,7 @@ import sys
 import traceback
 from pathlib import Path
 
-from . import __version__
+from . import __version__  # (the package itself: no API import)
 from .errors import InputError
 
 

@@ -131,7 +131,7 @@ def fill_gaps(stamps: np.ndarray, gap_epoch_s: float) -> np.ndarray:
     """``stamps`` (sorted, distinct) plus equally spaced epochs in every interval longer than ``gap_epoch_s``.
 
     An interval ``dt`` is cut into ``ceil(dt / gap_epoch_s)`` equal pieces: a beam break
-    (issue [8/8]) then has states, and marginal sigmas, through it, bridged by the motion
+    then has states, and marginal sigmas, through it, bridged by the motion
     model alone.
     """
     if not gap_epoch_s > 0:

@@ -52,9 +52,10 @@ from scipy.optimize import OptimizeResult, least_squares
 from scipy.sparse.linalg import lsmr
 from scipy.spatial.transform import Rotation
 
-from ..io.log import Log
-from ..io.scene import Scene
 from ..models import gimbal_mirror
+from ..models.instruments import GimbalMirror
+from ..models.readings import instrument_of
+from ..types import Log, Scene
 from ..models.frames import rotation_from_rpy, rpy_from_rotation
 
 __all__ = ["Block", "Calibration", "ReferenceProblem", "covariance", "se3_log_translation", "so3_right_jacobian",
@@ -190,7 +191,7 @@ class ReferenceProblem:
         self.scene = scene
         self._trackers = []
         for i, tracker in enumerate(scene.trackers):
-            if tracker.model != "gimbal-mirror":
+            if not isinstance(instrument_of(tracker), GimbalMirror):
                 raise ValueError(f"tracker {tracker.id}: the reference handles gimbal-mirror trackers only")
             state = {"id": tracker.id, "R0": rotation_from_rpy(*tracker.rotation_rpy_rad),
                      "t0": np.asarray(tracker.position_m, float), "pose": None, "offset": None, "mirror": None,

@@ -28,7 +28,33 @@ def read_inputs(log_path: str | os.PathLike, scene_path: str | os.PathLike) -> I
     log = read_log(log_path, scene.tracker_ids, scene.plane_ids)
     check_points(log)
     check_kinematic(log, scene)
+    check_sigmas(log, scene)
     return Inputs(log, scene)
+
+
+#: (log column, the component's name in messages, the scene key of its noise sigma)
+SIGMA_KEYS = (("range_m", "range", "sigma_range_m"), ("azimuth_rad", "azimuth", "sigma_azimuth_rad"),
+              ("zenith_rad", "zenith", "sigma_zenith_rad"))
+
+
+def check_sigmas(log: Log, scene: Scene) -> None:
+    """Every component the log holds for a tracker (range, azimuth, zenith) has its noise sigma in the scene.
+
+    The scene may leave out the sigma of a component a tracker never measures (the angles of a
+    range-only interferometer); one the log does hold is an error at the scene key, with the line of
+    the tracker's table and the first log line holding such a reading.
+    """
+    for k, tracker_id in enumerate(log.tracker_ids):
+        i = scene.tracker_ids.index(tracker_id)
+        tracker = scene.trackers[i]
+        rows = log.tracker == k
+        for column, name, key in SIGMA_KEYS:
+            if getattr(tracker, key) is not None:
+                continue
+            held = np.flatnonzero(rows & ~np.isnan(getattr(log, column)))
+            if len(held):
+                raise scene.key_error(f"trackers[{i}].{key}", f"missing: the log holds {name} readings of tracker "
+                                      f"{tracker_id} ({log.source or 'log'} line {int(log.line[held[0]])})")
 
 
 def check_points(log: Log) -> None:

@@ -5,6 +5,12 @@ Formats spec section 2.  Values come in with their unit suffix and are held in S
 ``*_sigma`` holds that quantity fixed; a present one makes it an unknown with a
 prior.  Unknown keys are errors that name the key path, the closest valid key
 and, where it can be found, the line.
+
+A tracker's noise sigmas (``sigma_range_m``, ``sigma_azimuth_rad``, ``sigma_zenith_rad``)
+are each needed only for a component the log holds for that tracker (a range-only
+interferometer states no angle sigmas): the scene alone cannot tell, so a missing one is
+held as ``None`` here and :func:`lt_graph.io.inputs.check_sigmas` (run by ``read_inputs``)
+names it, with its line (:meth:`Scene.key_error`), when the log holds such readings.
 """
 
 from __future__ import annotations
@@ -40,9 +46,11 @@ class TrackerSpec:
     reference: bool
     position_m: tuple[float, float, float]
     rotation_rpy_rad: tuple[float, float, float]
-    sigma_range_m: float
-    sigma_azimuth_rad: float
-    sigma_zenith_rad: float
+    # measurement noise (1 sigma); None: not stated, allowed when the log holds no such reading of this tracker
+    # (the cross-check of lt_graph.io.inputs.check_sigmas)
+    sigma_range_m: float | None
+    sigma_azimuth_rad: float | None
+    sigma_zenith_rad: float | None
     position_sigma_m: float | None = None
     rotation_sigma_rad: float | None = None
     latency_s: float = 0.0
@@ -54,8 +62,15 @@ class TrackerSpec:
 
     @property
     def measurement_sigmas(self) -> np.ndarray:
-        """(range, azimuth, zenith) noise, 1 sigma, SI."""
-        return np.array([self.sigma_range_m, self.sigma_azimuth_rad, self.sigma_zenith_rad])
+        """(range, azimuth, zenith) noise, 1 sigma, SI; NaN for a sigma the scene does not state.
+
+        A sigma may be left out only for a component the log never holds for this tracker
+        (:func:`lt_graph.io.inputs.check_sigmas`), and every consumer takes the sigmas of a
+        reading's *present* components only, so a NaN never reaches a computation; were it to,
+        it would show as NaN rather than as a silently invented noise.
+        """
+        return np.array([np.nan if s is None else s
+                         for s in (self.sigma_range_m, self.sigma_azimuth_rad, self.sigma_zenith_rad)], float)
 
 
 @dataclass(frozen=True)
@@ -89,6 +104,8 @@ class Scene:
     planes: tuple[PlaneSpec, ...] = ()
     motion: MotionSpec | None = None
     source: str = ""
+    #: key path (``trackers[1].position_m``, ``trackers[1]``) -> 1-based line in ``source``, for later errors
+    key_lines: Mapping[str, int] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def tracker_ids(self) -> tuple[str, ...]:
@@ -113,6 +130,11 @@ class Scene:
             if p.id == plane_id:
                 return p
         raise KeyError(plane_id)
+
+    def key_error(self, key: str, message: str) -> InputError:
+        """An :class:`InputError` at scene key ``key`` (``FILE:LINE: key: message``), for checks made after
+        reading (against the log): the line of the key or, when it is missing, of its table."""
+        return InputError(self.source or "scene", message, line=_line_of(self.key_lines, key), key=key)
 
 
 # --------------------------------------------------------------------------- key lines
@@ -146,6 +168,16 @@ def _key_lines(text: str) -> dict[str, int]:
     return lines
 
 
+def _line_of(lines: Mapping[str, int], key: str) -> int | None:
+    """The line of ``key`` or, failing that, of the nearest table above it (``trackers[1]``, ``trackers``)."""
+    line, probe = None, key
+    while probe and line is None:
+        line = lines.get(probe)
+        trimmed = re.sub(r"\[\d+\]$", "", probe)
+        probe = trimmed if trimmed != probe else (probe.rsplit(".", 1)[0] if "." in probe else "")
+    return line
+
+
 class _Reader:
     """Typed access to a TOML table with key-path errors."""
 
@@ -155,12 +187,7 @@ class _Reader:
 
     def error(self, key: str, message: str) -> InputError:
         """An error at ``key``, with the line of the key or, failing that, of its table."""
-        line, probe = None, key
-        while probe and line is None:
-            line = self.lines.get(probe)
-            trimmed = re.sub(r"\[\d+\]$", "", probe)
-            probe = trimmed if trimmed != probe else (probe.rsplit(".", 1)[0] if "." in probe else "")
-        return InputError(self.source, message, line=line, key=key)
+        return InputError(self.source, message, line=_line_of(self.lines, key), key=key)
 
     def check_keys(self, table: Mapping[str, Any], path: str, allowed: tuple[str, ...]) -> None:
         for key in table:
@@ -271,9 +298,10 @@ def _tracker(r: _Reader, table: Mapping[str, Any], path: str) -> TrackerSpec:
         reference=reference,
         position_m=position,
         rotation_rpy_rad=tuple(units.to_rad(v) for v in rotation_deg),
-        sigma_range_m=r.number(table, path, "sigma_range_m", required=True, positive=True),
-        sigma_azimuth_rad=r.number(table, path, "sigma_azimuth_rad", required=True, positive=True),
-        sigma_zenith_rad=r.number(table, path, "sigma_zenith_rad", required=True, positive=True),
+        # a noise sigma is needed only for a component the log holds (checked against it: inputs.check_sigmas)
+        sigma_range_m=r.number(table, path, "sigma_range_m", positive=True),
+        sigma_azimuth_rad=r.number(table, path, "sigma_azimuth_rad", positive=True),
+        sigma_zenith_rad=r.number(table, path, "sigma_zenith_rad", positive=True),
         position_sigma_m=position_sigma,
         rotation_sigma_rad=None if rotation_sigma is None else units.to_rad(rotation_sigma),
         latency_s=r.number(table, path, "latency_s", default=0.0),
@@ -377,7 +405,7 @@ def read_scene(path: str | os.PathLike) -> Scene:
             raise r.error(f"planes[{i}].id", f"plane id '{p_.id}' is used twice")
         seen.add(p_.id)
     motion = _motion(r, r.table(data, "", "motion")) if "motion" in data else None
-    return Scene(trackers, planes, motion, source)
+    return Scene(trackers, planes, motion, source, r.lines)
 
 
 # --------------------------------------------------------------------------- writing

@@ -19,6 +19,12 @@ the point returned is the closest one in the trackers' plane.
 :func:`multibeam_targets` is the angle-and-distance computation of section
 2.2: the incidence points and path changes from the gimbal joint angles
 (:mod:`lt_graph.models.gimbal_mirror`), then eq. (2)-(5).
+
+:func:`multilaterate` places many targets from their distances to the same n >= 3
+centres (range-only trackers, the classic multilateration set-up): eq. (2)-(5) for
+three; for more, the same differences of squared sphere equations solved by least
+squares, refined by Gauss-Newton on the distances themselves.  :func:`sphere_residuals`
+are the distances' misfits, for telling noise from spheres that do not meet.
 """
 
 from __future__ import annotations
@@ -87,3 +93,88 @@ def multibeam_targets(interferometer_m, theta1_rad, theta2_rad, rotations, posit
         singles.append(traced.target @ rotations[k].T + positions[k])
     first, _ = trilaterate(np.stack(centres, axis=1), np.stack(lengths, axis=1), hint=np.mean(singles, axis=0))
     return first
+
+
+COPLANAR = 1e-6  # centres whose smallest principal extent is below this fraction of the largest lie in a plane
+GAUSS_NEWTON_STEPS = 5
+
+
+def centres_plane(centres) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centroid (3,), unit normal (3,) of the centres' best-fit plane, principal extents (3,), largest first).
+
+    The normal's sign is fixed (its largest component positive) so that a side of the plane means the
+    same for every caller.  Raises ValueError when the centres are collinear (Zhuang Theorem 1).
+    """
+    centres = np.asarray(centres, float)
+    mean = centres.mean(axis=0)
+    _, extent, vt = np.linalg.svd(centres - mean)
+    extent = np.concatenate([extent, np.zeros(3 - len(extent))])
+    if len(centres) < 3 or extent[1] <= 1e-9 * max(extent[0], 1e-300):
+        raise ValueError("the sphere centres are collinear: the target is not determined (Zhuang Theorem 1)")
+    normal = vt[2] if vt.shape[0] == 3 else np.cross(vt[0], vt[1])
+    normal = normal * np.sign(normal[np.argmax(np.abs(normal))])
+    return mean, normal, extent
+
+
+def sphere_residuals(points, centres, lengths) -> np.ndarray:
+    """``|p - c_k| - l_k`` (m, n) of points (m, 3) against centres (n, 3) and distances (m, n)."""
+    points, centres = np.asarray(points, float), np.asarray(centres, float)
+    return np.linalg.norm(points[:, None, :] - centres[None, :, :], axis=2) - np.asarray(lengths, float)
+
+
+def _gauss_newton(points: np.ndarray, centres: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """A few damped Gauss-Newton steps on ``sum_k (|p - c_k| - l_k)^2``, every point at once."""
+    for _ in range(GAUSS_NEWTON_STEPS):
+        offset = points[:, None, :] - centres[None, :, :]  # (m, n, 3)
+        distance = np.linalg.norm(offset, axis=2)
+        jacobian = offset / np.where(distance > 0, distance, 1.0)[..., None]
+        residual = distance - lengths
+        normal = np.einsum("mki,mkj->mij", jacobian, jacobian)
+        normal = normal + 1e-12 * np.trace(normal, axis1=1, axis2=2)[:, None, None] * np.eye(3)
+        points = points - np.linalg.solve(normal, np.einsum("mki,mk->mi", jacobian, residual)[..., None])[..., 0]
+    return points
+
+
+def multilaterate(centres, lengths) -> tuple[np.ndarray, np.ndarray]:
+    """Both candidate targets (m, 3) from their distances ``lengths`` (m, n) to n >= 3 shared ``centres`` (n, 3).
+
+    * n = 3: eq. (2)-(5) (:func:`trilaterate`): the two roots, mirror images through the centres'
+      plane (the first on the +normal side of :func:`centres_plane`).
+    * n > 3, centres not in one plane: the differences ``|p - c_k|^2 - |p - c_1|^2 = l_k^2 - l_1^2``
+      are linear in p (eq. 2-3 generalised), solved by least squares, then refined by Gauss-Newton on
+      the distances: one target, returned as both roots.
+    * n > 3, centres in one plane: the same least squares gives the target's projection on that
+      plane, its height ``+- sqrt(mean_k(l_k^2 - |p' - c_k|^2))`` (eq. 4, clipped at 0) the mirror
+      pair; both refined by Gauss-Newton.
+
+    Spheres that do not quite meet give the point nearest to all of them (in the centres' plane for
+    n = 3, eq. 4 clipped); :func:`sphere_residuals` tells how far off that is.  Raises ValueError for
+    collinear centres.
+    """
+    centres = np.asarray(centres, float)
+    lengths = np.atleast_2d(np.asarray(lengths, float))
+    n = centres.shape[0]
+    if n < 3 or lengths.shape[1] != n:
+        raise ValueError(f"need at least three centres and one distance per centre, got {n} and {lengths.shape[1]}")
+    mean, normal, extent = centres_plane(centres)
+    if n == 3:
+        first, second = trilaterate(np.broadcast_to(centres, (len(lengths), 3, 3)), lengths)
+        swap = (first - mean) @ normal < (second - mean) @ normal
+        return np.where(swap[:, None], second, first), np.where(swap[:, None], first, second)
+    # |p - c_k|^2 - |p - c_1|^2 = l_k^2 - l_1^2  <=>  2 (c_k - c_1) . p = |c_k|^2 - |c_1|^2 - l_k^2 + l_1^2
+    a = 2.0 * (centres[1:] - centres[0])
+    b = (np.sum(centres[1:] ** 2, axis=1) - np.sum(centres[0] ** 2))[None, :] - lengths[:, 1:] ** 2 \
+        + lengths[:, :1] ** 2  # (m, n - 1)
+    if extent[2] > COPLANAR * extent[0]:
+        point, *_ = np.linalg.lstsq(a, b.T, rcond=None)
+        point = _gauss_newton(point.T, centres, lengths)
+        return point, point.copy()
+    _, _, vt = np.linalg.svd(centres - mean)
+    axes = vt[:2]  # the centres' plane
+    local, *_ = np.linalg.lstsq(a @ axes.T, (b - (a @ mean)[None, :]).T, rcond=None)  # p = mean + axes^T u
+    foot = mean + local.T @ axes
+    height = np.sqrt(np.clip(np.mean(lengths ** 2 - np.sum((foot[:, None, :] - centres) ** 2, axis=2), axis=1),
+                             0.0, None))
+    first = _gauss_newton(foot + height[:, None] * normal, centres, lengths)
+    second = _gauss_newton(foot - height[:, None] * normal, centres, lengths)
+    return first, second

@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import InputError
 from ..graph.smoother import MODE_NAMES, SmootherOptions, motion_settings
 from ..graph.stack import with_large_stack
-from ..io.inputs import check_points
+from ..io.inputs import check_points, check_sigmas
 from ..types import Log, ParameterSet, PathEstimate, Scene
 from .model import ReplayModel
 from .run import ReplayOptions, _Run
@@ -102,7 +102,11 @@ class Replay:
             line = int(rows.line[0]) if rows.line is not None else None
             raise InputError(rows.source or "rows", f"time {rows.time_s[0]:.6f} s is before the rows pushed earlier "
                              f"(up to {self._last_time:.6f} s)", line)
+        if tuple(rows.tracker_ids) != tuple(self.scene.tracker_ids):
+            raise InputError(rows.source or "rows", f"the rows' tracker ids {list(rows.tracker_ids)} are not the scene's "
+                             f"{list(self.scene.tracker_ids)}: read them with the scene (lt.read)")
         check_points(rows)
+        check_sigmas(rows, self.scene)
         check_gimbal_angles(rows, self.scene)
         self._last_time = float(rows.time_s[-1])
         if self._run is None:

@@ -25,11 +25,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from ..io.inputs import check_kinematic, check_points
+from ..io.inputs import check_kinematic, check_points, check_sigmas
 from ..io.log import Log, concatenate, iter_log
 from ..io.scene import Scene
+from ..models.readings import instrument_of
 
-__all__ = ["Survey", "survey", "time_ordered"]
+__all__ = ["Survey", "survey", "time_ordered", "check_gimbal_angles"]
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,8 @@ def survey(path: str | os.PathLike, scene: Scene, block_rows: int = 32768) -> Su
         check_points(block)
         _check_planes_across_blocks(block, planes_of)
         check_kinematic(block, scene)
-        _check_gimbal_angles(block, scene)
+        check_sigmas(block, scene)
+        check_gimbal_angles(block, scene)
         rows += len(block)
         if len(block):
             time_sorted = time_sorted and block.time_s[0] >= previous and bool(np.all(np.diff(block.time_s) >= 0))
@@ -80,15 +82,18 @@ def survey(path: str | os.PathLike, scene: Scene, block_rows: int = 32768) -> Su
                   tuple(sorted(complete)), time_sorted)
 
 
-def _check_gimbal_angles(block: Log, scene: Scene) -> None:
-    """A gimbal-mirror reading needs both joint angles (the batch smoother's ``build`` rule, Zhuang eq. 21)."""
+def check_gimbal_angles(block: Log, scene: Scene) -> None:
+    """A reading of a tracker whose model needs the angles to place the beam (the gimbal mirror) has both of
+    them (the batch smoother's ``build`` rule, Zhuang eq. 21)."""
     for i, tracker in enumerate(scene.trackers):
-        if tracker.model != "gimbal-mirror":
+        model = instrument_of(tracker)
+        if not model.range_needs_angles:
             continue
         bad = np.flatnonzero((block.tracker == i) & (np.isnan(block.azimuth_rad) | np.isnan(block.zenith_rad)))
         if len(bad):
-            raise InputError(block.source, f"tracker {tracker.id} is a gimbal-mirror tracker: its readings need both "
-                             "joint angles (they place the beam on the mirror, Zhuang eq. 21)", int(block.line[bad[0]]))
+            line = int(block.line[bad[0]]) if block.line is not None else None
+            raise InputError(block.source, f"tracker {tracker.id} is a {model.name} tracker: its readings need both "
+                             "joint angles (they place the beam on the mirror, Zhuang eq. 21)", line)
 
 
 def _check_planes_across_blocks(block: Log, planes_of: dict) -> None:

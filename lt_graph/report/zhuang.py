@@ -64,7 +64,8 @@ from ..io.parameters import ParameterSet
 from ..io.scene import Scene
 from ..models import gimbal_mirror
 from ..models.frames import rotation_from_rpy
-from ..models.readings import TrackerPose
+from ..models.instruments import GimbalMirror
+from ..models.readings import TrackerPose, instrument_of
 from ..models.trilateration import multibeam_targets
 from ..sim import Simulation
 from ..sim import multibeam
@@ -166,7 +167,7 @@ def trilaterated_targets(log: Log, scene: Scene) -> np.ndarray:
     """Eq. (2)-(5) with the scene's values: (n_points, 3), row j = point j (distance-only targets)."""
     rows = _reading_rows(log)
     trackers = [scene.tracker(tid) for tid in log.tracker_ids]
-    if len(trackers) != 3 or any(t.model != "gimbal-mirror" for t in trackers):
+    if len(trackers) != 3 or any(not isinstance(instrument_of(t), GimbalMirror) for t in trackers):
         raise ValueError("trilateration needs exactly three gimbal-mirror trackers")
     poses = [TrackerPose.of(t) for t in trackers]
     return multibeam_targets(log.range_m[rows], log.azimuth_rad[rows], log.zenith_rad[rows],
@@ -184,7 +185,7 @@ def least_squares_targets(log: Log, scene: Scene, initial: np.ndarray | None = N
     """
     free_points = replace(log, plane=np.full(len(log), -1), plane_ids=())
     start = trilaterated_targets(log, scene) if initial is None else np.asarray(initial, float)
-    model = build(free_points, fixed_scene(scene), None, None, None, {j: start[j] for j in range(len(start))},
+    model = build(free_points, fixed_scene(scene), initial_points={j: start[j] for j in range(len(start))},
                   angles=True)
     result = optimize(model.graph, model.initial, SolverParams(
         max_iterations=50, relative_error_tol=1e-10, absolute_error_tol=0.0, diagonal_damping=True,

@@ -132,7 +132,7 @@ def build_at_truth(scene: Scene, points: np.ndarray, plane_index: np.ndarray | N
     gimbal-mirror tracker, its *measured* joint angles placing the incidence point (``build(angles=False)``).
     """
     log = static_log(scene, points, plane_index, angles=angles)
-    model = build(log, scene, None, None, None, {j: points[j] for j in range(len(points))}, angles=fit_angles)
+    model = build(log, scene, initial_points={j: points[j] for j in range(len(points))}, angles=fit_angles)
     return model, log
 
 

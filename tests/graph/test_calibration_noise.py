@@ -41,8 +41,8 @@ def test_the_final_graph_weighs_the_readings_at_the_estimate():
         assert np.abs(_ratios(at_estimate, used) - 1).max() < 0.01  # at the first solution, one noise pass
         assert np.abs(_ratios(at_estimate, at_guess) - 1).max() > 0.2
     # the priors stay the scene's guesses
-    plain = build(sim.log, sim.scene, None, None, None)
-    reweighted = build(sim.log, sim.scene, None, None, None, noise_values=result.values)
+    plain = build(sim.log, sim.scene)
+    reweighted = build(sim.log, sim.scene, noise_values=result.values)
     for index in plain.prior_factors:
         assert plain.graph.at(int(index)).error(result.values) == reweighted.graph.at(int(index)).error(result.values)
 

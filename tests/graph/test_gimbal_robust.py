@@ -39,7 +39,7 @@ def _reading_error(model, row: int, values: gtsam.Values) -> float:
 
 
 def test_every_gimbal_reading_factor_is_robust(sim):
-    model = build(sim.log, sim.scene, None, None, None, robust="huber")
+    model = build(sim.log, sim.scene, robust="huber")
     assert len(model.reading_factors) == len(sim.log)
     for index in model.reading_factors:
         noise = model.graph.at(int(index)).noiseModel()
@@ -49,8 +49,8 @@ def test_every_gimbal_reading_factor_is_robust(sim):
 def test_an_outlier_costs_the_linear_tail(sim):
     row = 7
     log = _with_outlier(sim.log, row, 2e-3)
-    plain = build(log, sim.scene, None, None, None)
-    robust = build(log, sim.scene, None, None, None, robust="huber")
+    plain = build(log, sim.scene)
+    robust = build(log, sim.scene, robust="huber")
     values = plain.initial
     gaussian = _reading_error(plain, row, values)  # 0.5 r^2
     r = np.sqrt(2.0 * gaussian)

@@ -372,12 +372,12 @@ def test_multibeam_angle_and_distance_is_full_rank_with_zhuangs_condition_number
     expected_ids = tuple(f"{p}-{i:02d}" for p in ("P1", "P2", "P3") for i in range(1, 31))
     assert log.point_ids == expected_ids
     true_scene = _true_scene(scene, truth)
-    model = build(log, true_scene, None, None, None, {j: points[j] for j in range(len(points))})
+    model = build(log, true_scene, initial_points={j: points[j] for j in range(len(points))})
     result = observability_of(model, model.initial, true_scene)
     assert result.n_parameters == 51 and result.rank == 51 and result.directions == ()
     assert 1e3 < result.condition_number < 5e4
     assert result.condition_number == pytest.approx(1.33e4, rel=0.1)
-    guess = build(log, scene, None, None, None, initial_points(log, scene))
+    guess = build(log, scene, initial_points=initial_points(log, scene))
     at_guess = observability_of(guess, guess.initial, scene)
     assert at_guess.rank == 51
     assert at_guess.condition_number == pytest.approx(result.condition_number, rel=0.1)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import fields
 
+import numpy as np
 import pytest
 
 from conftest import SCENE
@@ -60,8 +61,8 @@ ERRORS = [
     ("unknown key", lambda s: s.replace("position_sigma_m = 0.01", "positon_sigma_m = 0.01"),
      "trackers[1].positon_sigma_m", "unknown key (did you mean 'position_sigma_m'?)", ("positon_sigma_m", 1)),
     ("unknown top key", lambda s: s + "\n[extra]\nx = 1\n", "extra", "unknown key", None),
-    ("missing tracker field", lambda s: s.replace("sigma_zenith_rad = 2.0e-5\n", ""),
-     "trackers[1].sigma_zenith_rad", "missing required key", ("[[trackers]]", 2)),
+    ("missing tracker field", lambda s: s.replace("position_m = [1.0, 2.0, 0.5]\n", ""),
+     "trackers[1].position_m", "missing required key", ("[[trackers]]", 2)),
     ("no reference", lambda s: s.replace("reference = true", "reference = false"),
      "trackers", "exactly one tracker must have reference = true (found: none)", None),
     ("two references", lambda s: s.replace('range = "relative"', 'range = "relative"\nreference = true')
@@ -98,6 +99,38 @@ def test_errors_name_key_path_and_line(tmp_path, name, edit, key, phrase, locato
         assert message.startswith(f"{path}:{_line_of(text, *locator)}: "), message
     else:
         assert message.startswith(f"{path}")
+
+
+def test_noise_sigmas_are_optional_and_held_as_none(tmp_path):
+    """A range-only interferometer states no angle sigmas: the scene alone accepts that (the log decides whether
+    a sigma is needed: lt_graph.io.inputs.check_sigmas); the missing ones are None, NaN in measurement_sigmas,
+    and left out when written."""
+    text = SCENE.replace("sigma_azimuth_rad = 2.0e-5\n", "").replace("sigma_zenith_rad = 2.0e-5\n", "")
+    path = tmp_path / "scene.toml"
+    path.write_text(text)
+    scene = read_scene(path)
+    t2 = scene.tracker("T2")
+    assert t2.sigma_range_m == 1e-6 and t2.sigma_azimuth_rad is None and t2.sigma_zenith_rad is None
+    sigmas = t2.measurement_sigmas
+    assert sigmas[0] == 1e-6 and np.isnan(sigmas[1:]).all()
+    assert np.array_equal(scene.tracker("T1").measurement_sigmas, [1e-5, 5e-6, 5e-6])
+    written = scene_to_toml(scene)
+    assert written.count("sigma_azimuth_rad") == 1 and written.count("sigma_range_m") == 2
+    write_scene(tmp_path / "again.toml", scene)
+    assert read_scene(tmp_path / "again.toml").tracker("T2").sigma_zenith_rad is None
+    no_range = SCENE.replace("sigma_range_m = 1.0e-6\n", "")
+    path.write_text(no_range)
+    assert read_scene(path).tracker("T2").sigma_range_m is None
+
+
+def test_key_error_after_reading_has_the_key_or_table_line(scene_path):
+    """Scene.key_error: errors found after reading (against the log) carry the key's line, or its table's."""
+    scene = read_scene(scene_path)
+    present = scene.key_error("trackers[1].sigma_range_m", "some problem")
+    assert str(present) == f"{scene_path}:{_line_of(SCENE, 'sigma_range_m = 1.0e-6')}: trackers[1].sigma_range_m: " \
+        "some problem"
+    missing = scene.key_error("trackers[1].sigma_nothing", "missing")
+    assert missing.line == _line_of(SCENE, "[[trackers]]", 2) and missing.key == "trackers[1].sigma_nothing"
 
 
 def test_alignment_keys_are_checked_per_model(tmp_path):

@@ -8,7 +8,7 @@ import pytest
 from lt_graph.models import gimbal_mirror
 from lt_graph.models.frames import rotation_from_rpy
 from lt_graph.io.units import to_rad
-from lt_graph.models.trilateration import multibeam_targets, trilaterate
+from lt_graph.models.trilateration import centres_plane, multibeam_targets, multilaterate, sphere_residuals, trilaterate
 from lt_graph.sim import multibeam, simulate
 
 
@@ -63,3 +63,55 @@ def test_section_2_2_on_the_multibeam_simulation():
     single = gimbal_mirror.target_from_reading(shaped(log.range_m)[:, 0], shaped(log.azimuth_rad)[:, 0],
                                                shaped(log.zenith_rad)[:, 0], params[0], multibeam.BEAM_LENGTH_OFFSET_M)
     assert np.median(error) < 0.5 * np.median(np.linalg.norm(single - truth, axis=1))
+
+
+def test_multilaterate_three_centres_is_eq_2_to_5_with_the_roots_ordered_by_side():
+    rng = np.random.default_rng(1)
+    centres = np.array([[0.0, 0, 0], [2.2, 0.1, 0.15], [0.2, 2.4, 0.3]])
+    targets = rng.uniform(-2, 3, size=(40, 3))
+    lengths = np.linalg.norm(targets[:, None, :] - centres, axis=2)
+    first, second = multilaterate(centres, lengths)
+    a, b = trilaterate(np.broadcast_to(centres, (40, 3, 3)), lengths)
+    mean, normal, _ = centres_plane(centres)
+    assert np.all((first - mean) @ normal >= (second - mean) @ normal)
+    for x, y, pa, pb in zip(first, second, a, b):  # the same two roots as eq. (2)-(5)
+        assert {tuple(np.round(x, 9)), tuple(np.round(y, 9))} == {tuple(np.round(pa, 9)), tuple(np.round(pb, 9))}
+    truth_is_first = (targets - mean) @ normal > 0
+    np.testing.assert_allclose(np.where(truth_is_first[:, None], first, second), targets, atol=1e-9)
+    assert np.abs(sphere_residuals(first, centres, lengths)).max() < 1e-9
+
+
+def test_multilaterate_four_centres_not_in_a_plane_has_one_root():
+    rng = np.random.default_rng(2)
+    centres = np.array([[0.0, 0, 0], [2.0, 0, 0.1], [0.0, 2.0, 0.2], [1.0, 1.0, 1.5]])
+    targets = rng.uniform(-2, 3, size=(30, 3))
+    lengths = np.linalg.norm(targets[:, None, :] - centres, axis=2)
+    first, second = multilaterate(centres, lengths)
+    np.testing.assert_allclose(first, targets, atol=1e-9)
+    np.testing.assert_array_equal(first, second)
+    noisy = lengths + rng.normal(0, 1e-6, lengths.shape)  # least squares: residuals at the noise
+    found, _ = multilaterate(centres, noisy)
+    assert np.abs(sphere_residuals(found, centres, noisy)).max() < 3e-6
+    assert np.linalg.norm(found - targets, axis=1).max() < 1e-4
+
+
+def test_multilaterate_five_centres_in_a_plane_gives_the_mirror_pair():
+    rng = np.random.default_rng(3)
+    centres = np.array([[0.0, 0, 0], [2.0, 0, 0], [0.0, 2.0, 0], [2.0, 2.0, 0], [1.0, -1.0, 0]])
+    targets = rng.uniform(-2, 3, size=(20, 3))
+    targets[:, 2] = np.where(np.abs(targets[:, 2]) < 0.3, 0.5, targets[:, 2])
+    lengths = np.linalg.norm(targets[:, None, :] - centres, axis=2)
+    first, second = multilaterate(centres, lengths)
+    np.testing.assert_allclose(first[:, 2], np.abs(targets[:, 2]), atol=1e-9)  # normal (0, 0, 1): first above
+    np.testing.assert_allclose(second[:, 2], -np.abs(targets[:, 2]), atol=1e-9)
+    np.testing.assert_allclose(first[:, :2], targets[:, :2], atol=1e-9)
+
+
+def test_multilaterate_spheres_that_miss_give_the_nearest_point_and_collinear_centres_are_refused():
+    centres = np.array([[0.0, 0, 0], [2.0, 0, 0], [0.0, 2.0, 0]])
+    lengths = np.array([[0.5, 0.5, 0.5]])  # three small spheres that do not meet
+    first, second = multilaterate(centres, lengths)
+    np.testing.assert_allclose(first, second)
+    assert np.abs(sphere_residuals(first, centres, lengths)).max() > 0.5
+    with pytest.raises(ValueError, match="collinear"):
+        multilaterate(np.array([[0.0, 0, 0], [1.0, 0, 0], [3.0, 0, 0], [4.0, 0, 0]]), np.ones((1, 4)))
