@@ -61,6 +61,9 @@ COLUMN_KINDS = (
 _KIND_BY_QUANTITY = {kind.quantity: kind for kind in COLUMN_KINDS}
 
 
+from ..types import Log  # noqa: E402 (the data type, re-exported)
+
+
 def accepted_column_names() -> list[str]:
     names = []
     for kind in COLUMN_KINDS:
@@ -69,76 +72,6 @@ def accepted_column_names() -> list[str]:
         else:
             names.extend(f"{kind.quantity}_{suffix}" for suffix in kind.units)
     return names
-
-
-@dataclass(frozen=True, eq=False)
-class Log:
-    """Readings in SI, one array element per row of the file.
-
-    ``tracker``, ``point`` and ``plane`` are indices into ``tracker_ids``,
-    ``point_ids`` and ``plane_ids`` (-1: no point / no plane).  Measurement and
-    meteo arrays hold NaN where a cell is empty or the column absent.  ``line``
-    is each row's 1-based line number in the source file.
-    """
-
-    time_s: np.ndarray
-    tracker: np.ndarray
-    tracker_ids: tuple[str, ...]
-    range_m: np.ndarray | None = None
-    azimuth_rad: np.ndarray | None = None
-    zenith_rad: np.ndarray | None = None
-    face: np.ndarray | None = None
-    point: np.ndarray | None = None
-    point_ids: tuple[str, ...] = ()
-    plane: np.ndarray | None = None
-    plane_ids: tuple[str, ...] = ()
-    temperature_c: np.ndarray | None = None
-    pressure_pa: np.ndarray | None = None
-    humidity_pct: np.ndarray | None = None
-    line: np.ndarray | None = None
-    source: str = ""
-
-    def __post_init__(self):
-        n = len(self.time_s)
-        set_ = object.__setattr__
-        set_(self, "time_s", np.asarray(self.time_s, dtype=float))
-        set_(self, "tracker", np.asarray(self.tracker, dtype=np.int32))
-        for name in ("range_m", "azimuth_rad", "zenith_rad", "temperature_c", "pressure_pa", "humidity_pct"):
-            value = getattr(self, name)
-            set_(self, name, np.full(n, np.nan) if value is None else np.asarray(value, dtype=float))
-        set_(self, "face", np.ones(n, np.int8) if self.face is None else np.asarray(self.face, np.int8))
-        for name in ("point", "plane"):
-            value = getattr(self, name)
-            set_(self, name, np.full(n, -1, np.int32) if value is None else np.asarray(value, np.int32))
-        if self.line is None:
-            set_(self, "line", np.arange(n, dtype=np.int64) + 1)
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, np.ndarray) and value.shape != (n,):
-                raise ValueError(f"Log.{f.name} has shape {value.shape}, expected ({n},)")
-
-    def __len__(self) -> int:
-        return len(self.time_s)
-
-    def of_tracker(self, tracker_id: str) -> np.ndarray:
-        """Boolean mask of the rows read by one tracker."""
-        if tracker_id not in self.tracker_ids:
-            return np.zeros(len(self), bool)
-        return self.tracker == self.tracker_ids.index(tracker_id)
-
-    def select(self, mask: np.ndarray) -> "Log":
-        """The rows where ``mask`` is true (or at the given indices), ids unchanged."""
-        changes = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, np.ndarray):
-                changes[f.name] = value[mask]
-        return replace(self, **changes)
-
-    @property
-    def kinematic(self) -> np.ndarray:
-        """Rows of the moving target (empty ``point`` cell)."""
-        return self.point < 0
 
 
 def concatenate(chunks: Sequence[Log]) -> Log:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -20,36 +19,7 @@ from .atomic import write_text
 FORMAT = "lt-graph parameters v1"
 
 
-@dataclass(frozen=True, eq=False)
-class ParameterEstimate:
-    """One named quantity: a scalar or a vector value, with sigma and covariance when known."""
-
-    name: str
-    value: float | np.ndarray
-    sigma: float | np.ndarray | None = None
-    covariance: np.ndarray | None = None
-    reason: str | None = None  # why sigma is null, when it is
-
-    @property
-    def is_vector(self) -> bool:
-        return np.ndim(self.value) > 0
-
-
-@dataclass(frozen=True, eq=False)
-class ParameterSet:
-    parameters: tuple[ParameterEstimate, ...]
-    rms_whitened: float | None = None
-    residual_count: int | None = None
-    extra: dict = field(default_factory=dict)
-
-    def __getitem__(self, name: str) -> ParameterEstimate:
-        for p in self.parameters:
-            if p.name == name:
-                return p
-        raise KeyError(name)
-
-    def names(self) -> tuple[str, ...]:
-        return tuple(p.name for p in self.parameters)
+from ..types import ParameterEstimate, ParameterSet  # noqa: E402 (the data types, re-exported)
 
 
 def _plain(value):

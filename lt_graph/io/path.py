@@ -7,8 +7,6 @@ Formats spec section 3.  One row per estimated epoch, world frame; optional
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -22,23 +20,7 @@ _UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 HEADER = ("time_s",) + POSITION + VELOCITY + COVARIANCE
 
 
-@dataclass(frozen=True, eq=False)
-class PathEstimate:
-    """Epochs ``time_s`` (n,), ``position_m`` and ``velocity_m_s`` (n, 3), ``covariance_m2`` (n, 3, 3)."""
-
-    time_s: np.ndarray
-    position_m: np.ndarray
-    velocity_m_s: np.ndarray
-    covariance_m2: np.ndarray
-    modes: Mapping[str, np.ndarray] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.time_s)
-
-    @property
-    def sigma_m(self) -> np.ndarray:
-        """Per-epoch position sigma, sqrt(trace(P)) (n,): the scalar of Ulrich's fig. 5 and 6."""
-        return np.sqrt(np.trace(self.covariance_m2, axis1=1, axis2=2))
+from ..types import PathEstimate  # noqa: E402 (the data type, re-exported)
 
 
 def write_path(path: str | os.PathLike, estimate: PathEstimate) -> None:

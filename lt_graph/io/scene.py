@@ -20,121 +20,20 @@ import os
 import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 
 from ..errors import InputError, did_you_mean, existing_file
 from ..models.instruments import MODELS, alignment_names
 from . import units
 from .atomic import write_text
 
+from ..types import MotionSpec, PlaneSpec, Scene, TrackerSpec  # noqa: E402 (the data types, re-exported)
+
 FORMAT = "lt-graph scene v1"
 MOTION_MODELS = ("cv", "ca", "ct")
 UNIT_NORM_TOLERANCE = 1e-6
 ROW_SUM_TOLERANCE = 1e-9
-
-
-@dataclass(frozen=True)
-class TrackerSpec:
-    """One instrument of the scene, in SI.  ``None`` sigma: the quantity is held fixed."""
-
-    id: str
-    model: str
-    range_kind: str  # "absolute" (ADM) or "relative" (interferometer: offset + reading)
-    reference: bool
-    position_m: tuple[float, float, float]
-    rotation_rpy_rad: tuple[float, float, float]
-    # measurement noise (1 sigma); None: not stated, allowed when the log holds no such reading of this tracker
-    # (the cross-check of lt_graph.io.inputs.check_sigmas)
-    sigma_range_m: float | None
-    sigma_azimuth_rad: float | None
-    sigma_zenith_rad: float | None
-    position_sigma_m: float | None = None
-    rotation_sigma_rad: float | None = None
-    latency_s: float = 0.0
-    latency_sigma_s: float | None = None
-    range_offset_m: float = 0.0
-    range_offset_sigma_m: float | None = None
-    alignment: Mapping[str, float] = field(default_factory=dict)
-    alignment_sigma: Mapping[str, float] = field(default_factory=dict)
-
-    @property
-    def measurement_sigmas(self) -> np.ndarray:
-        """(range, azimuth, zenith) noise, 1 sigma, SI; NaN for a sigma the scene does not state.
-
-        A sigma may be left out only for a component the log never holds for this tracker
-        (:func:`lt_graph.io.inputs.check_sigmas`), and every consumer takes the sigmas of a
-        reading's *present* components only, so a NaN never reaches a computation; were it to,
-        it would show as NaN rather than as a silently invented noise.
-        """
-        return np.array([np.nan if s is None else s
-                         for s in (self.sigma_range_m, self.sigma_azimuth_rad, self.sigma_zenith_rad)], float)
-
-
-@dataclass(frozen=True)
-class PlaneSpec:
-    """A plane ``normal . p = offset_m`` in the world frame."""
-
-    id: str
-    normal: tuple[float, float, float]
-    offset_m: float
-    roughness_m: float
-    normal_sigma_rad: float | None = None
-    offset_sigma_m: float | None = None
-
-
-@dataclass(frozen=True)
-class MotionSpec:
-    """The motion models of a kinematic log, their noise densities and Markov chain."""
-
-    models: tuple[str, ...]
-    psd: Mapping[str, float]
-    transition: tuple[tuple[float, ...], ...]
-
-    @property
-    def transition_matrix(self) -> np.ndarray:
-        return np.array(self.transition, dtype=float)
-
-
-@dataclass(frozen=True)
-class Scene:
-    trackers: tuple[TrackerSpec, ...]
-    planes: tuple[PlaneSpec, ...] = ()
-    motion: MotionSpec | None = None
-    source: str = ""
-    #: key path (``trackers[1].position_m``, ``trackers[1]``) -> 1-based line in ``source``, for later errors
-    key_lines: Mapping[str, int] = field(default_factory=dict, compare=False, repr=False)
-
-    @property
-    def tracker_ids(self) -> tuple[str, ...]:
-        return tuple(t.id for t in self.trackers)
-
-    @property
-    def plane_ids(self) -> tuple[str, ...]:
-        return tuple(p.id for p in self.planes)
-
-    @property
-    def reference(self) -> TrackerSpec:
-        return next(t for t in self.trackers if t.reference)
-
-    def tracker(self, tracker_id: str) -> TrackerSpec:
-        for t in self.trackers:
-            if t.id == tracker_id:
-                return t
-        raise KeyError(tracker_id)
-
-    def plane(self, plane_id: str) -> PlaneSpec:
-        for p in self.planes:
-            if p.id == plane_id:
-                return p
-        raise KeyError(plane_id)
-
-    def key_error(self, key: str, message: str) -> InputError:
-        """An :class:`InputError` at scene key ``key`` (``FILE:LINE: key: message``), for checks made after
-        reading (against the log): the line of the key or, when it is missing, of its table."""
-        return InputError(self.source or "scene", message, line=_line_of(self.key_lines, key), key=key)
 
 
 # --------------------------------------------------------------------------- key lines

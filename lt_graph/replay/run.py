@@ -78,7 +78,7 @@ from .model import ReplayModel
 from .smoother import LagSmoother, SmootherSettings
 from .stream import Survey, survey, time_ordered
 from .window import Batcher, EpochWindow, update_period
-from .writer import PathAppender, format_rows
+from .writer import PathAppender
 
 __all__ = ["ReplayOptions", "ReplaySummary", "replay"]
 

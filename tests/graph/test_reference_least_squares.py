@@ -22,17 +22,19 @@ from lt_graph.graph.smoother import initial_points
 from lt_graph.graph.solver import SolverParams, optimize
 from lt_graph.models import gimbal_mirror
 from lt_graph.sim import multibeam
+from sigma_compare import SIGMA_CAP, solver_floor
 
 POINTS_PER_PLANE = 10
 KEY_OF = {"point": K.point, "pose": K.pose, "offset": K.offset, "mirror": K.mirror, "plane": K.plane}
-# Parameters agree when |a - b| <= 1e-8 max(|b|, 1 unit), b the reference's value and the unit
-# 1 m, 1 rad or 1 (a unit normal's components).  Why a unit floor and not the value alone: the
-# residuals are computed from coordinates of about 1 m (points and trackers within a metre of the
-# origin, beam lengths of 2 m) and rotation entries of order 1, so rounding blurs every length and
-# angle on an absolute scale (the minimum is defined to ~1e-9 posterior sigma, ~1e-13 m) whatever
-# its value: a mirror-centre offset of 0.1 mm is not a number known to 1e-8 of itself.  1e-8 m is
-# 9e-5 of the smallest posterior sigma here (0.11 mm: 30 points, loose priors).
-RELATIVE = 1e-8
+# The two solutions are compared in posterior sigma (tests/sigma_compare.py), not in raw units.
+# The minimum itself is defined to ~1e-9 posterior sigma (the polished reference's last Gauss-Newton
+# step), but our LM, like TRF, stops where the cost's rounding hides the next decrease: f = 113.67 is
+# rounded to ~3e-9 (relative_error_tol = 1e-14 is below that), so it ends within solver_floor =
+# sqrt(2 (rtol f + rounding)) of the minimum, 7.3e-5 sigma here, computed at the solution so that it
+# holds on any machine (SIGMA_CAP keeps it a test).  A raw bound of 1e-8 max(|b|, 1 unit) sat below
+# that for the loosest unknowns (posterior sigma up to 0.63 mm: 1.6e-5 sigma), so it held only while
+# the stopping point happened to be good (seeds 1-8: raw up to 1.5e-9, 4.7e-6 sigma).
+SOLVER_TOLERANCES = dict(relative_error_tol=1e-14, absolute_error_tol=1e-20)
 
 
 def _values(problem: ReferenceProblem, scene, x: np.ndarray) -> gtsam.Values:
@@ -111,7 +113,7 @@ def solved():
     reference = solve(problem)
     model = build(sim.log, sim.scene, None, None, None, points)
     graph = optimize(model.graph, model.initial,
-                     SolverParams(max_iterations=100, relative_error_tol=1e-14, absolute_error_tol=1e-20))
+                     SolverParams(max_iterations=100, **SOLVER_TOLERANCES))
     return sim.scene, problem, reference, model, graph
 
 
@@ -161,29 +163,58 @@ def test_reference_cost_is_the_graph_error(solved):
 
 
 def _worst_relative(a: Calibration, b: Calibration) -> float:
-    """max |a - b| / max(|b|, 1) over every named quantity (see RELATIVE)."""
+    """max |a - b| / max(|b|, 1) over every named quantity (1 m, 1 rad or 1 for a unit normal's components)."""
     ours, theirs = _named(a), _named(b)
     assert ours.keys() == theirs.keys()
     return max(float((np.abs(ours[name] - value) / np.maximum(np.abs(value), 1.0)).max())
                for name, value in theirs.items())
 
 
+def _flat_named(calibration: Calibration) -> np.ndarray:
+    return np.concatenate([np.ravel(v) for v in _named(calibration).values()])
+
+
+def _named_sigmas(problem: ReferenceProblem, x: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Posterior sigma of every named quantity (in :func:`_flat_named` order), ``cov`` propagated by central
+    differences over +-1 sigma of each unknown; 0 for held quantities."""
+    sigma = np.sqrt(np.diag(cov))
+    columns = []
+    for i in range(problem.width):
+        step = np.zeros(problem.width)
+        step[i] = sigma[i]
+        columns.append((_flat_named(problem.unpack(x + step)) - _flat_named(problem.unpack(x - step))) / (2 * sigma[i]))
+    jac = np.column_stack(columns)
+    return np.sqrt(np.einsum("ij,jk,ik->i", jac, cov, jac))
+
+
 def test_same_calibration_as_the_graph(solved):
-    scene, problem, reference, _, graph = solved
+    scene, problem, reference, model, graph = solved
     assert reference.success
     # Below the cost's rounding (~1e-11 of it here) no step is a measurable decrease: with
     # relative_error_tol = 1e-14 the loop ends by raising lambda to its bound, at the last
     # accepted step (7 iterations); a looser 1e-10 "converges" at 5, 1e-5 sigma short.
     assert graph.converged or graph.reason == "lambda reached lambda_upper_bound"
     assert graph.iterations < 100
-    assert reference.cost == pytest.approx(graph.error, rel=1e-10)  # measured 1.8e-11 of 113.67 (its rounding)
+    # the costs differ by at most floor^2 / 2 (2.7e-9) plus each sum's rounding (2.6e-9 the graph's, 4.2e-9
+    # numpy's, measured as sigma_compare.cost_rounding does): 8.4e-11 of 113.67 at worst
+    assert reference.cost == pytest.approx(graph.error, rel=1e-10)  # measured 1.8e-11 (its rounding)
+    # where the two may be apart: our LM's floor plus the reference's own distance (its last polish step,
+    # |J dx| in sigma): 7.3e-5 here (rounding 2.6e-9); over seeds 1-8 5.1e-5 .. 8.4e-5
+    bound = solver_floor(model.graph, graph.values, **SOLVER_TOLERANCES) + reference.gauss_newton_steps[-1]
+    assert bound < SIGMA_CAP
     ours = _calibration(problem, scene, graph.values)
-    assert _worst_relative(ours, problem.unpack(reference.x)) <= RELATIVE  # measured 1.4e-11; seeds 1-8 <= 1.5e-9
-    sigma = np.sqrt(np.diag(covariance(reference.jac)))
+    cov = covariance(reference.jac)
+    sigma = np.sqrt(np.diag(cov))
     in_sigmas = np.abs(problem.pack(ours) - reference.x) / sigma
-    # measured 2.2e-8; over seeds 1-8 up to 4.7e-6: our LM, like TRF, stops where the cost's
-    # rounding hides the next decrease (the polished reference has a 1e-9 sigma gradient there)
-    assert in_sigmas.max() < 1e-4
+    # measured 2.2e-8; over seeds 1-8 up to 4.7e-6
+    assert in_sigmas.max() < bound
+    # the named quantities as reported (roll-pitch-yaw, unit normals, plane offsets, held ones too), in their own
+    # posterior sigma: measured 2.2e-8 (seeds 1-8 as in_sigmas); the 6 held ones (T1's pose) identical
+    named_sigma = _named_sigmas(problem, reference.x, cov)
+    apart = np.abs(_flat_named(ours) - _flat_named(problem.unpack(reference.x)))
+    held = named_sigma == 0.0
+    assert held.sum() == 6 and np.all(apart[held] == 0.0)
+    assert (apart[~held] / named_sigma[~held]).max() < bound
 
 
 def test_trf_alone_stops_short_by_its_cost_rounding(solved):
@@ -192,7 +223,8 @@ def test_trf_alone_stops_short_by_its_cost_rounding(solved):
     assert len(reference.gauss_newton_steps) >= 1 and reference.gauss_newton_steps[-1] < 1e-7
     sigma = np.sqrt(np.diag(covariance(reference.jac)))
     assert (np.abs(reference.trf_x - reference.x) / sigma).max() < 1e-4  # measured 3.9e-8; seeds 1-8 <= 1.9e-5
-    # measured 2.5e-11; seeds 1-8 up to 1.1e-8 (T3's beam zenith, 1.57 rad): TRF alone misses RELATIVE
+    # the same in raw units, unit-floored: 1e-7 is >= 1.6e-4 sigma of every unknown (sigma <= 0.63 mm), so implied
+    # by the line above up to the rpy / normal readout; measured 2.5e-11; seeds 1-8 up to 1.1e-8 (T3's beam zenith)
     assert _worst_relative(problem.unpack(reference.trf_x), problem.unpack(reference.x)) <= 1e-7
 
 
@@ -217,11 +249,21 @@ def test_marginal_covariance_is_the_inverse_information(solved):
     """The graph's joint marginal of all 141 unknowns, mapped to the chart, against (J^T J)^-1 of scipy's J."""
     scene, problem, reference, model, graph = solved
     theirs = covariance(reference.jac)
-    # each at its own solution: measured 3.1e-10 and 2.6e-10 (0.42 without the tangent map;
-    # seeds 2-8 up to 7e-9, where our LM stopped 5e-6 sigma short)
-    ours = _mapped_marginals(problem, model, graph.values, problem.pack(_calibration(problem, scene, graph.values)))
-    assert max(_relative_differences(ours, theirs)) <= 1e-7
+    # Rounding: gtsam.Marginals inverts the information H = J^T J by Cholesky, to first order a relative
+    # error of cond(H) eps with H column-scaled (Cholesky does not see a diagonal scaling): cond(J scaled)
+    # = 1.7e4 here, so cond(H) eps = 6e-8.  A bound below that (it was 1e-8) rests on the rounding
+    # being kinder than its estimate; measured 8.1e-10.
+    j = reference.jac.toarray()
+    inverse_rounding = np.linalg.cond(j / np.linalg.norm(j, axis=0)) ** 2 * np.finfo(float).eps
+    assert inverse_rounding < 1e-6  # still a test: a missing tangent map alone is 0.42
+    # each at its own solution: rounding plus the covariance's change between the two linearization
+    # points, at most ~1e-2 (relative) per posterior sigma they are apart (measured 3.1e-10 at 2.2e-8
+    # sigma apart; seeds 2-8 up to 7e-9 at 5e-6 sigma: 1.4e-3 per sigma); bound 6.2e-8 here
+    ours_x = problem.pack(_calibration(problem, scene, graph.values))
+    apart = float((np.abs(ours_x - reference.x) / np.sqrt(np.diag(theirs))).max())
+    ours = _mapped_marginals(problem, model, graph.values, ours_x)
+    assert max(_relative_differences(ours, theirs)) <= inverse_rounding + 1e-2 * apart
     # the graph linearized at scipy's solution: the factors' Jacobians and the marginals alone;
-    # measured 8.1e-10 and 4.6e-10 (Cholesky in gtsam.Marginals on a condition number of 1.4e4)
+    # measured 8.1e-10 and 4.6e-10
     ours = _mapped_marginals(problem, model, _values(problem, scene, reference.x), reference.x)
-    assert max(_relative_differences(ours, theirs)) <= 1e-8
+    assert max(_relative_differences(ours, theirs)) <= inverse_rounding

@@ -10,20 +10,39 @@ from factors.motion import motion_factor
 from factors.plane import plane_from_scene, point_on_plane_factor
 from factors.spherical import predicted_reading, spherical_factor
 from lt_graph.graph import keys as K
+from lt_graph.graph.marginals import Marginals
 from lt_graph.graph.solver import SolverParams, gauss_newton, gtsam_levenberg_marquardt, levenberg_marquardt, optimize
 from lt_graph.models import spherical
+from sigma_compare import SIGMA_CAP, max_sigma_difference, shifted_by_sigma, solver_floor
 
 SIGMAS = np.array([1e-5, 5e-6, 5e-6])
 
+# Solutions are compared in units of their marginal sigma (tests/sigma_compare.py): per variable,
+# sqrt(d^T Sigma^-1 d) of the tangent-space difference.  Raw differences are not machine-independent:
+# the GN-vs-LM one below came out 1.87e-8 (against 1e-8) on a velocity whose sigma is 0.026 m/s.
+#
+# Two runs that take the same steps (equal iteration counts at tolerances well above the cost's
+# rounding, or a fixed number of iterations) differ by rounding alone, ~1e-10 sigma per step
+# (sigma_compare); measured <= 3.3e-10 over 12 starts 1e-9 apart for each test below.
+SAME_STEPS_SIGMA = 1e-6
+# Runs to tolerances at the cost's rounding (relative_error_tol = 1e-12 of f ~ 20, while f is rounded
+# to ~5e-10) stop wherever the next decrease is lost in that rounding: each within solver_floor =
+# sqrt(2 (max(rtol f, atol) + rounding)) of the minimum (3.0e-5 here), two such runs within twice
+# that.  The bound is computed from the tolerances and the rounding measured at the solution, so it
+# holds on any machine; SIGMA_CAP (1e-3) keeps it a test.
+TIGHT = dict(relative_error_tol=1e-12, absolute_error_tol=1e-12)
 
-def max_relative_difference(a: gtsam.Values, b: gtsam.Values) -> float:
-    """Largest |a - b| / max(|b|, 1) over all variables (tangent-space difference)."""
-    worst = 0.0
-    local = b.localCoordinates(a)  # VectorValues: a = b.retract(local)
-    for key in b.keys():
-        d = np.asarray(local.at(key))
-        worst = max(worst, float(np.max(np.abs(d))))
-    return worst
+
+def tight_floor(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, marginals=None) -> float:
+    """Where a run to TIGHT may stop: solver_floor at ``values`` (joint sigma), checked below SIGMA_CAP."""
+    floor = solver_floor(graph, values, TIGHT["relative_error_tol"], TIGHT["absolute_error_tol"], marginals)
+    assert floor < SIGMA_CAP
+    return floor
+
+
+def sigma_apart(graph: gtsam.NonlinearFactorGraph, a: gtsam.Values, b: gtsam.Values) -> float:
+    """Largest marginal-sigma difference between two solutions over all variables (whitened at ``b``)."""
+    return max_sigma_difference(graph, a, b)[0]
 
 
 def small_graph(seed=0, n_epochs=15):
@@ -83,19 +102,22 @@ def motion_cv(dt):
 
 def test_same_solution_as_gtsam_lm():
     graph, initial, _ = small_graph()
-    params = SolverParams(relative_error_tol=1e-12, absolute_error_tol=1e-12)
+    params = SolverParams(**TIGHT)
     ours = levenberg_marquardt(graph, initial, params)
     theirs, their_error, their_iterations = gtsam_levenberg_marquardt(graph, initial, params)
+    # at 1e-12 the last steps are decided by the cost's rounding: the two may stop one step apart
+    # (1 of 12 starts 1e-9 apart did: 5.9e-8 sigma, 1.1e-9 raw), anywhere within the floor (4.6e-5
+    # here; measured 0 at this start); f differs by at most floor^2 / 2 plus its rounding, < 1e-10 of f
     assert ours.error == pytest.approx(their_error, rel=1e-9)
-    assert ours.iterations == their_iterations
-    assert max_relative_difference(ours.values, theirs) < 1e-9
+    assert abs(ours.iterations - their_iterations) <= 1
+    assert sigma_apart(graph, ours.values, theirs) < 2.0 * tight_floor(graph, theirs)
     assert ours.error < 1e-3 * ours.initial_error
-    # default tolerances too (stops earlier, same place)
+    # default tolerances too (stops earlier, same place): step for step the same
     ours = levenberg_marquardt(graph, initial)
     theirs, their_error, their_iterations = gtsam_levenberg_marquardt(graph, initial)
     assert ours.error == pytest.approx(their_error, rel=1e-9)
     assert ours.iterations == their_iterations
-    assert max_relative_difference(ours.values, theirs) < 1e-9
+    assert sigma_apart(graph, ours.values, theirs) < SAME_STEPS_SIGMA
 
 
 def test_hub_elimination_path_matches_gtsam_lm():
@@ -109,7 +131,7 @@ def test_hub_elimination_path_matches_gtsam_lm():
     theirs, their_error, their_iterations = gtsam_levenberg_marquardt(graph, initial, SolverParams(max_iterations=6))
     assert ours.iterations == their_iterations == 6
     assert ours.error == pytest.approx(their_error, rel=1e-9)
-    assert max_relative_difference(ours.values, theirs) < 1e-9
+    assert sigma_apart(graph, ours.values, theirs) < SAME_STEPS_SIGMA
 
 
 def test_lambda_search_matches_gtsam_from_a_poor_start():
@@ -123,15 +145,37 @@ def test_lambda_search_matches_gtsam_from_a_poor_start():
     assert ours.inner_iterations > ours.iterations  # some steps were rejected
     assert ours.iterations == their_iterations
     assert ours.error == pytest.approx(their_error, rel=1e-9)
-    assert max_relative_difference(ours.values, theirs) < 1e-9
+    assert sigma_apart(graph, ours.values, theirs) < SAME_STEPS_SIGMA
 
 
-def test_gauss_newton_reaches_the_same_minimum():
+@pytest.fixture(scope="module")
+def lm_and_gn():
     graph, initial, _ = small_graph(seed=1)
-    lm = levenberg_marquardt(graph, initial, relative_error_tol=1e-12, absolute_error_tol=1e-12)
-    gn = gauss_newton(graph, initial, relative_error_tol=1e-12, absolute_error_tol=1e-12)
+    lm = levenberg_marquardt(graph, initial, **TIGHT)
+    gn = gauss_newton(graph, initial, **TIGHT)
+    marginals = Marginals(graph, lm.values)
+    return graph, lm, gn, marginals, 2.0 * tight_floor(graph, lm.values, marginals)
+
+
+def test_gauss_newton_reaches_the_same_minimum(lm_and_gn):
+    graph, lm, gn, marginals, bound = lm_and_gn
     assert gn.error == pytest.approx(lm.error, rel=1e-8)
-    assert max_relative_difference(gn.values, lm.values) < 1e-8
+    # both to the floor: bound 6.1e-5 sigma here (twice solver_floor, rounding 4.4e-10 of f = 19.7);
+    # measured 9.7e-7 sigma (x6's velocity; 1.9e-8 raw), up to 6.5e-6 over 40 starts 1e-9 apart
+    apart, where = max_sigma_difference(graph, gn.values, lm.values, marginals)
+    assert apart < bound, where
+
+
+def test_a_disagreement_of_a_hundredth_sigma_is_caught(lm_and_gn):
+    """The comparison can fail: GN's solution moved by 0.01 marginal sigma on any one variable (a bad tracker pose,
+    latency, plane, point or state) is > SIGMA_CAP away, so above any bound used here (and 1e4 x SAME_STEPS_SIGMA)."""
+    graph, lm, gn, marginals, bound = lm_and_gn
+    rng = np.random.default_rng(7)
+    for key in gn.values.keys():
+        moved = shifted_by_sigma(gn.values, marginals, key, 0.01, rng)
+        apart, where = max_sigma_difference(graph, moved, lm.values, marginals)
+        assert apart > SIGMA_CAP > bound and where == gtsam.DefaultKeyFormatter(key)
+        assert apart == pytest.approx(0.01, rel=0.01)
 
 
 def test_static_target_read_many_times_gives_weighted_mean():
@@ -154,8 +198,14 @@ def test_static_target_read_many_times_gives_weighted_mean():
     initial.insert(K.pose(0), pose)
     initial.insert(K.point(0), spherical.point_from_reading(*(true_reading + 1e-3)))
     result = levenberg_marquardt(graph, initial, relative_error_tol=1e-14, absolute_error_tol=1e-16)
-    expected = spherical.point_from_reading(*mean)
-    np.testing.assert_allclose(result.values.atPoint3(K.point(0)), expected, rtol=0, atol=1e-10)
+    expected = gtsam.Values(result.values)
+    expected.update(K.point(0), spherical.point_from_reading(*mean))
+    # the closed form is the minimum itself (to rounding), so one solver floor bounds the distance: 2.6e-5 sigma
+    # (f = 81 rounded to ~3e-10); measured 5.2e-7 sigma (1.7e-12 m), up to 8e-6 over 30 starts
+    floor = solver_floor(graph, expected, 1e-14, 1e-16)
+    assert floor < SIGMA_CAP
+    apart, where = max_sigma_difference(graph, result.values, expected)
+    assert apart < floor, where
 
 
 def test_known_tracker_pose_recovered():
@@ -197,7 +247,7 @@ def test_stopping_rules_and_params():
         ours = optimize(graph, initial, params)
         theirs, their_error, _ = gtsam_levenberg_marquardt(graph, initial, params)
         assert ours.error == pytest.approx(their_error, rel=1e-9)
-        assert max_relative_difference(ours.values, theirs) < 1e-9
+        assert sigma_apart(graph, ours.values, theirs) < SAME_STEPS_SIGMA
 
 
 def test_no_gtsam_optimizer_on_custom_factors_elsewhere():
