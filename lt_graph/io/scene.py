@@ -28,7 +28,7 @@ from ..models.instruments import MODELS, alignment_names
 from . import units
 from .atomic import write_text
 
-from ..types import MotionSpec, PlaneSpec, Scene, TrackerSpec  # noqa: E402 (the data types, re-exported)
+from ..types import MotionSpec, PlaneSpec, Scene, TrackerSpec, _line_of  # noqa: E402 (the data types, re-exported)
 
 FORMAT = "lt-graph scene v1"
 MOTION_MODELS = ("cv", "ca", "ct")
@@ -65,16 +65,6 @@ def _key_lines(text: str) -> dict[str, int]:
             name = key.group(1).replace('"', "").replace("'", "")
             lines.setdefault(f"{prefix}.{name}" if prefix else name, number)
     return lines
-
-
-def _line_of(lines: Mapping[str, int], key: str) -> int | None:
-    """The line of ``key`` or, failing that, of the nearest table above it (``trackers[1]``, ``trackers``)."""
-    line, probe = None, key
-    while probe and line is None:
-        line = lines.get(probe)
-        trimmed = re.sub(r"\[\d+\]$", "", probe)
-        probe = trimmed if trimmed != probe else (probe.rsplit(".", 1)[0] if "." in probe else "")
-    return line
 
 
 class _Reader:
