@@ -57,6 +57,7 @@ class ObservabilityResult:
     null_space: tuple[dict[str, float], ...]
     direction_notes: tuple[str | None, ...] = ()
     notes: tuple[str, ...] = ()
+    analysis: Observability | None = field(default=None, repr=False)  # the graph layer's analysis behind it
 
     @classmethod
     def of(cls, analysis: Observability | None) -> "ObservabilityResult":
@@ -65,7 +66,7 @@ class ObservabilityResult:
         notes = tuple(analysis.direction_notes) + (None,) * (len(analysis.directions) - len(analysis.direction_notes))
         return cls(analysis.rank, analysis.n_parameters, analysis.condition_number,
                    np.asarray(analysis.singular_values, float), tuple(analysis.names), tuple(analysis.directions),
-                   notes, tuple(analysis.notes))
+                   notes, tuple(analysis.notes), analysis)
 
     def describe(self) -> list[str]:
         """Each undetermined direction in words (its gauge's name where it is one), then the notes."""
@@ -75,16 +76,10 @@ class ObservabilityResult:
 
     def to_json(self) -> dict:
         """``observability.json`` (formats: ``lt-graph observability v1``)."""
-        unobservable = []
-        for direction, note in zip(self.null_space, self.direction_notes):
-            entry = {"direction": {k: round(v, 6) for k, v in direction.items()}}
-            if note:
-                entry["note"] = note
-            unobservable.append(entry)
-        return {"format": "lt-graph observability v1", "n_parameters": self.n_parameters, "rank": self.rank,
-                "condition_number": self.condition_number if np.isfinite(self.condition_number) else None,
-                "singular_values": [float(s) for s in self.singular_values],
-                "unobservable": unobservable + [{"direction": {}, "note": note} for note in self.notes]}
+        if self.analysis is not None:
+            return self.analysis.to_json()
+        return {"format": "lt-graph observability v1", "n_parameters": 0, "rank": 0, "condition_number": None,
+                "singular_values": [], "unobservable": []}
 
     def write(self, out_dir: str | os.PathLike) -> Path:
         path = Path(out_dir) / "observability.json"
@@ -146,20 +141,12 @@ class Result:
         each written to a temporary name and renamed.  Returns the paths written."""
         from .report.html import Report
 
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        written = []
-        if self.path is not None:
-            write_path(out / "path.csv", self.path)
-            written.append(out / "path.csv")
-        write_parameters(out / "parameters.json", self.parameters)
-        written.append(out / "parameters.json")
         source = Path(self.log.source).name if self.log.source else "log"
+        # the report first: a failure in its computations leaves no file written
         if self.kind == "calibrate":
             from .graph.calibration import residual_curve
             from .report.calibration import calibration_sections
 
-            written.append((self.observability or ObservabilityResult.of(None)).write(out))
             # the residual against the number of points (Zhuang fig. 11 / 12), when the points lie on planes
             curve = residual_curve(self.log, self.scene, self.options) if self.log.plane_ids else None
             report = Report(title or f"lt-graph calibrate: {source}", f"Self-calibration of {source} "
@@ -170,6 +157,16 @@ class Result:
 
             report = Report(title or f"lt-graph smooth: {source}", f"Joint batch smoothing of {source}.")
             smoother_sections(report, self.details, source)
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        written = []
+        if self.path is not None:
+            write_path(out / "path.csv", self.path)
+            written.append(out / "path.csv")
+        write_parameters(out / "parameters.json", self.parameters)
+        written.append(out / "parameters.json")
+        if self.kind == "calibrate":
+            written.append((self.observability or ObservabilityResult.of(None)).write(out))
         report.write(out / "report.html")
         written.append(out / "report.html")
         return written
