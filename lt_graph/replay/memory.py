@@ -28,7 +28,7 @@ from ..io.inputs import check_points, check_sigmas
 from ..types import Log, ParameterSet, PathEstimate, Scene
 from .model import ReplayModel
 from .run import ReplayOptions, _Run
-from .stream import Survey, check_gimbal_angles
+from .stream import Survey, check_gimbal_angles, check_planes_across_blocks
 
 __all__ = ["Replay"]
 
@@ -87,6 +87,7 @@ class Replay:
         self._sink = _EpochCollector()
         self._run: _Run | None = None
         self._last_time = -math.inf
+        self._planes_of: dict = {}  # point -> (plane, line of its first row), across pushes
         self._closed = False
 
     def push(self, rows: Log) -> PathEstimate:
@@ -106,6 +107,7 @@ class Replay:
             raise InputError(rows.source or "rows", f"the rows' tracker ids {list(rows.tracker_ids)} are not the scene's "
                              f"{list(self.scene.tracker_ids)}: read them with the scene (lt.read)")
         check_points(rows)
+        check_planes_across_blocks(rows, self._planes_of)
         check_sigmas(rows, self.scene)
         check_gimbal_angles(rows, self.scene)
         self._last_time = float(rows.time_s[-1])

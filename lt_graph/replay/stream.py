@@ -30,7 +30,7 @@ from ..io.log import Log, concatenate, iter_log
 from ..io.scene import Scene
 from ..models.readings import instrument_of
 
-__all__ = ["Survey", "survey", "time_ordered", "check_gimbal_angles"]
+__all__ = ["Survey", "survey", "time_ordered", "check_gimbal_angles", "check_planes_across_blocks"]
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ def survey(path: str | os.PathLike, scene: Scene, block_rows: int = 32768) -> Su
     for block in iter_log(path, scene.tracker_ids, scene.plane_ids, block_rows):
         source = block.source
         check_points(block)
-        _check_planes_across_blocks(block, planes_of)
+        check_planes_across_blocks(block, planes_of)
         check_kinematic(block, scene)
         check_sigmas(block, scene)
         check_gimbal_angles(block, scene)
@@ -96,7 +96,7 @@ def check_gimbal_angles(block: Log, scene: Scene) -> None:
                              "joint angles (they place the beam on the mirror, Zhuang eq. 21)", line)
 
 
-def _check_planes_across_blocks(block: Log, planes_of: dict) -> None:
+def check_planes_across_blocks(block: Log, planes_of: dict) -> None:
     """A static point lies on one plane only, also when its rows are in different blocks."""
     static = np.flatnonzero(block.point >= 0)
     if not len(static):
