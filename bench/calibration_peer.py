@@ -39,7 +39,7 @@ from lt_graph.graph import keys as K
 from lt_graph.graph.build import build
 from lt_graph.graph.marginals import Marginals
 from lt_graph.graph.reference_least_squares import Calibration, ReferenceProblem, covariance, solve
-from lt_graph.graph.smoother import initial_points
+from lt_graph.graph.initial_points import initial_points
 from lt_graph.graph.solver import SolverParams, optimize
 from lt_graph.sim import multibeam
 

@@ -12,7 +12,8 @@ eq. (2)-(5) (:func:`lt_graph.models.trilateration.multibeam_targets`, the root n
 trackers' angle-and-distance targets) when three gimbal-mirror trackers read it, else the
 mean of the trackers' angle-and-distance targets; a point with no complete reading (range-only
 interferometers, the classic multilateration set-up) from its ranges alone
-(:func:`range_points`: eq. 2-5 for three trackers, least squares for more).
+(:func:`lt_graph.graph.initial_points.range_points`: eq. 2-5 for three trackers, least squares
+for more).
 
 Two procedures (``CalibrationOptions.procedure``):
 
@@ -48,8 +49,8 @@ from ..io.scene import PlaneSpec, Scene, TrackerSpec
 from ..models import gimbal_mirror
 from ..models.frames import rpy_from_rotation
 from ..models.instruments import GimbalMirror
-from ..models.readings import TrackerPose, absolute_range, instrument_of
-from ..models.trilateration import centres_plane, multibeam_targets, multilaterate, sphere_residuals
+from ..models.readings import TrackerPose, instrument_of
+from ..models.trilateration import multibeam_targets
 from ..progress import stage as _stage
 from .build import ModelGraph, build, gimbal_noise_varies
 from .determinacy import apply_observability
@@ -57,18 +58,17 @@ from .marginals import Marginals
 from .model_observability import observability_of
 from .naming import named_covariance, named_parameters
 from .observability import Observability
-from .smoother import initial_points, whitened_residuals
+from .initial_points import complete_points, range_points
+from .smoother import whitened_residuals
 from .solver import SolverParams, SolverResult, optimize
 from .stack import with_large_stack
 
 __all__ = ["CalibrationOptions", "CalibrationResult", "calibrate", "PROCEDURES", "MEASUREMENTS", "register_points",
-           "target_points", "range_points", "plane_residuals", "residual_curve", "calibrated_scene"]
+           "target_points", "plane_residuals", "residual_curve", "calibrated_scene"]
 
 PROCEDURES = ("one-shot", "two-stage")
 POOR_FIT = 3.0  # whitened residual RMS above which the result is flagged
 MEASUREMENTS = ("angles-and-distance", "distance")
-INCONSISTENT_SIGMAS = 5.0  # range_points: spheres missing each other by more than this many sigmas do not meet
-DECISIVE_SIGMAS = 3.0  # range_points: a plane picks a root when the two roots' distances from it differ by this many
 
 
 @dataclass(frozen=True)
@@ -130,9 +130,10 @@ def calibrate(log: Log, scene: Scene, options: CalibrationOptions | None = None)
 # ------------------------------------------------------------------------------------------------ initial points
 def target_points(log: Log, scene: Scene) -> dict[int, np.ndarray]:
     """Initial points: eq. (2)-(5) where three gimbal-mirror trackers read a point, else the mean of its complete
-    readings' targets; a point without a complete reading from its ranges (:func:`range_points`).
+    readings' targets; a point without a complete reading from its ranges
+    (:func:`lt_graph.graph.initial_points.range_points`).
 
-    Raises :class:`InputError` for a point that cannot be placed (see :func:`range_points`).
+    Raises :class:`InputError` for a point that cannot be placed (see ``range_points``).
     """
     points = _angle_points(log, scene)
     points.update(range_points(log, scene, points))
@@ -141,7 +142,7 @@ def target_points(log: Log, scene: Scene) -> dict[int, np.ndarray]:
 
 def _angle_points(log: Log, scene: Scene) -> dict[int, np.ndarray]:
     """Eq. (2)-(5) where three gimbal-mirror trackers read a point, else the mean of its complete readings."""
-    points = initial_points(log, scene)
+    points = complete_points(log, scene)
     gimbals = [k for k, tid in enumerate(log.tracker_ids) if isinstance(instrument_of(scene.tracker(tid)), GimbalMirror)]
     if len(gimbals) < 3:
         return points
@@ -165,162 +166,6 @@ def _angle_points(log: Log, scene: Scene) -> dict[int, np.ndarray]:
         if np.all(np.isfinite(point)):
             points[j] = point
     return points
-
-
-def _range_sigma(tracker: TrackerSpec) -> float:
-    """How far a tracker's sphere may be from the truth before the fit: its range noise, the prior sigma of its
-    beam-length offset (relative ranges) and of its position (an unknown pose), in quadrature."""
-    parts = [tracker.sigma_range_m, tracker.position_sigma_m,
-             tracker.range_offset_sigma_m if tracker.range_kind == "relative" else None]
-    return float(np.sqrt(sum(x * x for x in parts if x is not None)))
-
-
-def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = None) -> dict[int, np.ndarray]:
-    """Initial values of the static points not in ``placed`` from their ranges alone (multilateration).
-
-    For range-only trackers (interferometers: no angles, Zhuang section 3.2) a point's readings are
-    distances to the trackers' origins (the sphere centres; poses as the scene states them).  A relative
-    range is made absolute with the scene's beam-length offset ``range_offset_m`` (its prior value, eq. 10);
-    repeated readings by one tracker are averaged.  The points are grouped by the set of trackers that range
-    them and each group is solved at once (:func:`lt_graph.models.trilateration.multilaterate`): Zhuang
-    eq. (2)-(5) in closed form for three trackers, least squares for more.
-
-    **Which of the two mirror roots** (three trackers, or more in one plane; the roots are mirror images
-    through the trackers' plane):
-
-    1. the one nearer the plane the point lies on (the log's ``plane`` column, the scene's plane), when
-       the two distances differ by more than :data:`DECISIVE_SIGMAS` times the combined sigma (plane
-       roughness and priors, the trackers' sphere sigmas); a plane whose normal lies in the trackers'
-       plane holds both roots and does not decide;
-    2. else the side of the trackers' plane where most of the points already placed lie: those decided by
-       a plane and those placed by complete (angle and distance) readings; the work volume is on one side;
-    3. else (nothing decides: free points, no angles) the root with the larger world z: the reference
-       tracker's +z axis is the zenith's origin, up for an upright tracker, and with nothing else to go on
-       the points are taken to be above the trackers' plane.  This is a guess; a plane or one complete
-       reading of the point removes it.
-
-    Points with a reading of a model whose range needs the angles (the gimbal mirror: the joint angles place
-    the beam on the mirror, eq. 21) are left out: ``build`` refuses such rows without angles.  Raises :class:`InputError` naming the point and a log line when a point cannot be placed:
-    no complete reading and the ranges of fewer than three trackers; trackers that range it on one line
-    (Zhuang Theorem 1); or spheres that miss each other by more than :data:`INCONSISTENT_SIGMAS` times
-    the sigmas the scene states (:func:`_range_sigma`), i.e. ranges inconsistent with the trackers' poses.
-    """
-    placed = {} if placed is None else placed
-    static = log.point >= 0
-    candidates = np.setdiff1d(np.unique(log.point[static]), np.array(sorted(placed), dtype=np.int64))
-    if not len(candidates):
-        return {}
-    trackers = [scene.tracker(tid) for tid in log.tracker_ids]
-    needs_angles = np.array([instrument_of(t).range_needs_angles for t in trackers])  # the gimbal mirror
-    with_angle_model = np.zeros(len(log.point_ids), bool)
-    with_angle_model[log.point[static & needs_angles[log.tracker]]] = True
-    candidates = candidates[~with_angle_model[candidates]]
-    if not len(candidates):
-        return {}
-    wanted = np.zeros(len(log.point_ids), bool)
-    wanted[candidates] = True
-    rows = np.flatnonzero(static & wanted[np.maximum(log.point, 0)])
-    first_row = np.full(len(log.point_ids), -1)
-    first_row[log.point[rows[::-1]]] = rows[::-1]  # the first row of each point (assignment keeps the last)
-    ranged = rows[~np.isnan(log.range_m[rows])]
-    absolute = np.empty(len(ranged))
-    for k, tracker in enumerate(trackers):
-        mine = log.tracker[ranged] == k
-        absolute[mine] = absolute_range(log.range_m[ranged[mine]], tracker)
-    shape = (len(log.point_ids), len(trackers))
-    sums, counts = np.zeros(shape), np.zeros(shape)
-    np.add.at(sums, (log.point[ranged], log.tracker[ranged]), absolute)
-    np.add.at(counts, (log.point[ranged], log.tracker[ranged]), 1.0)
-    centres_all = np.array([t.position_m for t in trackers], float).reshape(-1, 3)
-    sigma_all = np.array([_range_sigma(t) for t in trackers])
-    placed_points = np.array([placed[j] for j in sorted(placed)], float).reshape(-1, 3)
-
-    def line_of(j: int, k: int | None = None) -> int:
-        row = first_row[j]
-        if k is not None:
-            own = ranged[(log.point[ranged] == j) & (log.tracker[ranged] == k)]
-            row = own[0] if len(own) else row
-        return int(log.line[row])
-
-    def names(ks) -> str:
-        return ", ".join(log.tracker_ids[k] for k in ks) or "none"
-
-    out: dict[int, np.ndarray] = {}
-    patterns = counts[candidates] > 0
-    for pattern in np.unique(patterns, axis=0):
-        group = candidates[(patterns == pattern).all(axis=1)]
-        ks = np.flatnonzero(pattern)
-        j0 = int(group[0])
-        if len(ks) < 3:
-            raise InputError(log.source or "log", f"point '{log.point_ids[j0]}' cannot be placed: it has no "
-                             "complete reading (range, azimuth and zenith) and ranges from "
-                             f"{len(ks)} tracker{'' if len(ks) == 1 else 's'} only ({names(ks)}); from ranges "
-                             "alone a point needs three trackers or more (multilateration, Zhuang eq. 2-5)",
-                             line_of(j0))
-        centres = centres_all[ks]
-        lengths = sums[np.ix_(group, ks)] / counts[np.ix_(group, ks)]
-        try:
-            mean, normal, _ = centres_plane(centres)
-            first, second = multilaterate(centres, lengths)
-        except ValueError:
-            raise InputError(log.source or "log", f"point '{log.point_ids[j0]}' cannot be placed: the trackers that "
-                             f"range it ({names(ks)}) stand on one line, so their spheres meet in a circle, not a "
-                             "point (Zhuang Theorem 1)", line_of(j0)) from None
-        sigma = float(np.sqrt(np.sum(sigma_all[ks] ** 2)))
-        chosen = _choose_roots(log, scene, group, first, second, mean, normal, sigma, placed_points)
-        misfit = np.abs(sphere_residuals(chosen, centres, lengths))  # the nearest point to spheres that miss
-        bad = np.flatnonzero(misfit.max(axis=1) > INCONSISTENT_SIGMAS * sigma + 1e-9)
-        if len(bad):
-            i = int(bad[0])
-            k = int(ks[np.argmax(misfit[i])])
-            raise InputError(log.source or "log", f"point '{log.point_ids[int(group[i])]}' cannot be placed: the "
-                             f"ranges of {names(ks)} do not meet at one point (the nearest point misses them by up "
-                             f"to {misfit[i].max() * 1e3:.4g} mm, more than {INCONSISTENT_SIGMAS:g} sigma = "
-                             f"{INCONSISTENT_SIGMAS * sigma * 1e3:.4g} mm of the range noise, beam-length offsets and "
-                             "tracker positions the scene states): the ranges do not fit the trackers' poses",
-                             line_of(int(group[i]), k))
-        for j, point in zip(group.tolist(), chosen):
-            out[int(j)] = point
-    return out
-
-
-def _choose_roots(log: Log, scene: Scene, group: np.ndarray, first: np.ndarray, second: np.ndarray,
-                  mean: np.ndarray, normal: np.ndarray, sigma: float, placed: np.ndarray) -> np.ndarray:
-    """One of each point's two mirror roots, by the rules of :func:`range_points` (1: its plane, 2: the side of
-    the points already placed, 3: the larger world z)."""
-    side = lambda p: np.sign((p - mean) @ normal)  # noqa: E731 - +1 / -1: the side of the trackers' plane
-    distinct = np.linalg.norm(first - second, axis=1) > 0
-    decided = np.zeros(len(group), bool)
-    take_first = np.ones(len(group), bool)
-    plane_of = np.full(len(log.point_ids), -1)
-    on_plane = (log.point >= 0) & (log.plane >= 0)
-    plane_of[log.point[on_plane]] = log.plane[on_plane]  # one plane per point (read_inputs checks it)
-    planes = [scene.plane(plane_id) for plane_id in log.plane_ids]
-    k = plane_of[group]
-    with_plane = distinct & (k >= 0)
-    if with_plane.any():
-        k = k[with_plane]
-        normal_of = np.array([p.normal for p in planes], float)[k]
-        offset_of = np.array([p.offset_m for p in planes], float)[k]
-        d1 = np.abs(np.einsum("ij,ij->i", normal_of, first[with_plane]) - offset_of)
-        d2 = np.abs(np.einsum("ij,ij->i", normal_of, second[with_plane]) - offset_of)
-        reach = np.maximum(np.linalg.norm(first[with_plane], axis=1), np.linalg.norm(second[with_plane], axis=1))
-        fixed = np.array([p.roughness_m ** 2 + (p.offset_sigma_m or 0.0) ** 2 for p in planes])[k]
-        tilt = np.array([p.normal_sigma_rad or 0.0 for p in planes])[k]
-        tolerance = np.sqrt(fixed + (tilt * reach) ** 2 + sigma ** 2)
-        decisive = np.abs(d1 - d2) > DECISIVE_SIGMAS * tolerance
-        index = np.flatnonzero(with_plane)[decisive]
-        decided[index], take_first[index] = True, (d1 < d2)[decisive]
-    open_ = distinct & ~decided
-    if open_.any():
-        known = np.concatenate([side(np.where(take_first[decided, None], first[decided], second[decided])),
-                                side(placed)])
-        vote = float(np.sum(known))
-        if vote != 0:
-            take_first[open_] = side(first[open_]) == np.sign(vote)
-        else:
-            take_first[open_] = first[open_, 2] >= second[open_, 2]
-    return np.where(take_first[:, None], first, second)
 
 
 # ------------------------------------------------------------------------------------------------ one graph

@@ -58,7 +58,6 @@ from ..io.parameters import ParameterSet
 from ..io.path import PathEstimate
 from ..io.scene import Scene
 from ..models.motion import MODELS, turn_rate_from_kinematics
-from ..models.readings import TrackerPose, local_points
 from ..progress import stage
 from .build import MotionSettings, ModelGraph, build, epochs_of, gimbal_noise_varies, with_modes
 from .determinacy import apply_observability
@@ -67,6 +66,7 @@ from .observability import Observability
 from .marginals import Marginals
 from .naming import named_covariance, named_parameters
 from .solver import SolverParams, SolverResult, optimize
+from .initial_points import initial_points
 from .stack import with_large_stack
 
 MODE_NAMES = ("cv", "ca", "ct")
@@ -224,25 +224,6 @@ def imm_modes(times: np.ndarray, filtered: PathEstimate) -> list[str]:
     probabilities = np.column_stack([filtered.modes[m] for m in names])
     row = np.clip(np.searchsorted(filtered.time_s, times[1:], side="right") - 1, 0, len(filtered.time_s) - 1)
     return [names[i] for i in np.argmax(probabilities[row], axis=1)]
-
-
-def initial_points(log: Log, scene: Scene) -> dict[int, np.ndarray]:
-    """Each static point from its complete readings through the scene's models and poses (mean)."""
-    sums: dict[int, np.ndarray] = {}
-    counts: dict[int, int] = {}
-    complete = ~(np.isnan(log.range_m) | np.isnan(log.azimuth_rad) | np.isnan(log.zenith_rad))
-    for k, tracker_id in enumerate(log.tracker_ids):
-        rows = np.flatnonzero((log.tracker == k) & (log.point >= 0) & complete)
-        if not len(rows):
-            continue
-        tracker = scene.tracker(tracker_id)
-        pose = TrackerPose.of(tracker)
-        local = local_points(tracker, log.range_m[rows], log.azimuth_rad[rows], log.zenith_rad[rows], log.face[rows])
-        world = local @ pose.rotation.T + pose.position
-        for j, point in zip(log.point[rows], world):
-            sums[int(j)] = sums.get(int(j), 0.0) + point
-            counts[int(j)] = counts.get(int(j), 0) + 1
-    return {j: sums[j] / counts[j] for j in sums}
 
 
 def _anchored_rows(log: Log, scene: Scene) -> Log:

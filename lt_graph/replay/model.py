@@ -51,7 +51,7 @@ from ..graph.build import (
     scene_unknowns,
 )
 from ..graph.naming import blocks, rpy_jacobian
-from ..graph.smoother import initial_points
+from ..graph.initial_points import initial_points
 from ..models.frames import rotation_from_rpy
 from ..models.instruments import GimbalMirror
 from ..models.motion import MODELS
@@ -200,13 +200,14 @@ class ReplayModel:
 
     def new_points(self, rows: Log, final: bool = False) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, list[int]]:
         """Variables (and point-on-plane factors) of the static points of ``rows`` seen for the first time that
-        have a complete reading there (``final``: all of them, at the origin if none has; as ``build``)."""
+        can be placed there, from a complete reading or their ranges (``final``: all of them, or an InputError)."""
         graph, values, keys = gtsam.NonlinearFactorGraph(), gtsam.Values(), []
         static = rows.point >= 0
         fresh = [int(j) for j in np.unique(rows.point[static]) if int(j) not in self._points]
         if not fresh:
             return graph, values, keys
-        guesses = initial_points(rows.select(static & np.isin(rows.point, fresh)), self.scene)
+        # a point that cannot be placed yet waits for more rows; at the end it is an input error
+        guesses = initial_points(rows.select(static & np.isin(rows.point, fresh)), self.scene, strict=final)
         for j in fresh:
             if j not in guesses and not final:
                 continue

@@ -28,6 +28,7 @@ from ..errors import InputError
 from ..io.inputs import check_kinematic, check_points, check_sigmas
 from ..io.log import Log, concatenate, iter_log
 from ..io.scene import Scene
+from ..graph.initial_points import initial_points
 from ..models.readings import instrument_of
 
 __all__ = ["Survey", "survey", "time_ordered", "check_gimbal_angles", "check_planes_across_blocks"]
@@ -58,6 +59,7 @@ def survey(path: str | os.PathLike, scene: Scene, block_rows: int = 32768) -> Su
     planes_of: dict[int, tuple[int, int]] = {}  # point -> (plane, line of its first row)
     source = str(path)
     previous, time_sorted = -np.inf, True
+    static: list[Log] = []  # the static points' rows: each must be placeable before any output
     for block in iter_log(path, scene.tracker_ids, scene.plane_ids, block_rows):
         source = block.source
         check_points(block)
@@ -75,6 +77,10 @@ def survey(path: str | os.PathLike, scene: Scene, block_rows: int = 32768) -> Su
         kinematic += int(moving.sum())
         full = moving & np.isfinite(block.range_m) & np.isfinite(block.azimuth_rad) & np.isfinite(block.zenith_rad)
         complete.update(int(t) for t in np.unique(block.tracker[full]))
+        if not moving.all():
+            static.append(block.select(~moving))
+    if static:  # raises InputError for a point no reading or ranges can place (as smooth and calibrate do)
+        initial_points(concatenate(static), scene)
     if kinematic and not complete:
         raise InputError(source, "no kinematic row has a complete reading (range, azimuth and zenith) to start the "
                          "path from")

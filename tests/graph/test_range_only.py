@@ -18,7 +18,8 @@ import pytest
 
 from lt_graph.cli import main
 from lt_graph.errors import InputError
-from lt_graph.graph.calibration import CalibrationOptions, calibrate, range_points, target_points
+from lt_graph.graph.calibration import CalibrationOptions, calibrate, target_points
+from lt_graph.graph.initial_points import range_points
 from lt_graph.graph.marginals import Marginals
 from lt_graph.io.inputs import read_inputs
 from lt_graph.io.log import Log, read_log, write_log

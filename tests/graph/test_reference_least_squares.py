@@ -18,7 +18,7 @@ from lt_graph.graph.build import build
 from lt_graph.graph.marginals import Marginals
 from lt_graph.graph.reference_least_squares import (Calibration, ReferenceProblem, covariance, se3_log_translation,
                                                     so3_right_jacobian, solve, unit3_basis)
-from lt_graph.graph.smoother import initial_points
+from lt_graph.graph.initial_points import initial_points
 from lt_graph.graph.solver import SolverParams, optimize
 from lt_graph.models import gimbal_mirror
 from lt_graph.sim import multibeam

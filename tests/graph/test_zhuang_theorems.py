@@ -39,7 +39,7 @@ import pytest
 from lt_graph.errors import InputError
 from lt_graph.graph.build import build
 from lt_graph.graph.model_observability import GAUGE_NAMES, observability_of, rigid_motion
-from lt_graph.graph.smoother import initial_points
+from lt_graph.graph.initial_points import initial_points
 from lt_graph.io.inputs import read_inputs
 from lt_graph.io.parameters import read_parameters
 from lt_graph.io.scene import Scene
