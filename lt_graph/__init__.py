@@ -20,6 +20,10 @@ outputs; ``lt_graph.cli`` is the thin command-line layer over this API.
 
 __version__ = "0.1.0"
 
+from . import memory as _memory
+
+_memory.configure()  # before any large array: see lt_graph.memory
+
 # name -> module: the API is imported on first use, so that importing a low layer (``lt_graph.models``, as
 # ``factors/`` does) does not pull in the graph layer that builds on ``factors/`` (no import cycle), and
 # ``lt-graph --help`` does not load GTSAM

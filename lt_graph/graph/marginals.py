@@ -21,7 +21,7 @@ import gtsam
 
 from factors.target import resolve_model
 
-__all__ = ["Marginals", "position_covariances", "joint_covariance", "JointCovariance"]
+__all__ = ["Marginals", "StructuredMarginals", "position_covariances", "joint_covariance", "JointCovariance"]
 
 
 @dataclass(frozen=True)
@@ -148,3 +148,61 @@ def position_covariances(graph, values, keys: Sequence[int], state_model=None) -
 def joint_covariance(graph, values, keys: Sequence[int]) -> JointCovariance:
     """Joint marginal covariance of parameter ``keys`` (see :meth:`Marginals.joint`)."""
     return Marginals(graph, values).joint(keys)
+
+
+class StructuredMarginals:
+    """The answers of :class:`Marginals` from the arrowhead elimination (:meth:`lt_graph.graph.arrow.ArrowSystem.marginals`).
+
+    Holds what the smoother reports: every epoch's position covariance (N, 3, 3), every point's
+    covariance, and the border unknowns' joint covariance; :meth:`joint` answers for border keys
+    (and points, whose cross-covariances with the border are not kept: a joint over points and
+    unknowns is refused rather than given wrong).
+    """
+
+    def __init__(self, epoch_keys: Sequence[int], epoch_positions: np.ndarray, point_keys: Sequence[int],
+                 point_covariances: np.ndarray, border_keys: Sequence[int], border_dims: Sequence[int],
+                 border_covariance: np.ndarray):
+        self._epoch = {int(k): i for i, k in enumerate(epoch_keys)}
+        self._positions = epoch_positions
+        self._point = {int(k): i for i, k in enumerate(point_keys)}
+        self._points = point_covariances
+        offsets = np.concatenate([[0], np.cumsum(np.asarray(border_dims, int))]).astype(int)
+        self._border = {int(k): slice(int(offsets[i]), int(offsets[i + 1])) for i, k in enumerate(border_keys)}
+        self._border_covariance = border_covariance
+
+    @property
+    def gtsam(self) -> None:
+        return None
+
+    def covariance(self, key: int) -> np.ndarray:
+        """The marginal covariance of a point or a border unknown (an epoch's full state is not kept)."""
+        key = int(key)
+        if key in self._point:
+            return self._points[self._point[key]].copy()
+        if key in self._border:
+            s = self._border[key]
+            return self._border_covariance[s, s].copy()
+        raise KeyError(f"no marginal kept for key {key} (epochs keep their position block)")
+
+    def position_covariances(self, keys: Sequence[int], state_model=None) -> np.ndarray:
+        """(len(keys), 3, 3) for epoch keys (their position block) or point keys."""
+        keys = [int(k) for k in keys]
+        if all(k in self._epoch for k in keys):
+            return self._positions[np.array([self._epoch[k] for k in keys], int)] if keys else np.zeros((0, 3, 3))
+        return np.array([self.covariance(k)[:3, :3] for k in keys]).reshape(len(keys), 3, 3)
+
+    def joint(self, keys: Sequence[int]) -> JointCovariance:
+        keys = tuple(int(k) for k in keys)
+        if len(set(keys)) != len(keys):
+            raise ValueError("keys must be distinct")
+        if not all(k in self._border for k in keys):
+            if len(keys) == 1:
+                c = self.covariance(keys[0])
+                return JointCovariance(keys, c, {keys[0]: slice(0, c.shape[0])})
+            raise KeyError("a joint covariance is kept for the instrument unknowns only")
+        index = np.concatenate([np.arange(self._border[k].start, self._border[k].stop) for k in keys]) \
+            if keys else np.zeros(0, int)
+        dims = [self._border[k].stop - self._border[k].start for k in keys]
+        offsets = np.concatenate([[0], np.cumsum(dims)]).astype(int)
+        slices = {k: slice(int(offsets[i]), int(offsets[i + 1])) for i, k in enumerate(keys)}
+        return JointCovariance(keys, self._border_covariance[np.ix_(index, index)], slices)

@@ -115,8 +115,10 @@ def _named_maps(model: ModelGraph, values: gtsam.Values, scene: Scene) -> dict[i
     return out
 
 
-def rigid_motion(model: ModelGraph, values: gtsam.Values, motion: gtsam.Pose3) -> gtsam.Values:
-    """Every unknown that lives in the world frame moved by ``motion`` (points, states, poses, planes)."""
+def rigid_motion(model: ModelGraph, values: gtsam.Values, motion: gtsam.Pose3, unknowns_only: bool = False
+                 ) -> gtsam.Values:
+    """Every unknown that lives in the world frame moved by ``motion`` (points, states, poses, planes);
+    ``unknowns_only``: the instrument unknowns alone (``values`` may then hold only those)."""
     moved = gtsam.Values(values)
     rotation, translation = motion.rotation().matrix(), np.asarray(motion.translation(), float)
     for unknown in model.unknowns:
@@ -127,6 +129,8 @@ def rigid_motion(model: ModelGraph, values: gtsam.Values, motion: gtsam.Pose3) -
             coefficients = np.asarray(plane.planeCoefficients(), float)  # n . x + d = 0
             normal = rotation @ coefficients[:3]
             moved.update(unknown.key, gtsam.OrientedPlane3(*normal, coefficients[3] - normal @ translation))
+    if unknowns_only:
+        return moved
     for key in model.point_keys.values():
         moved.update(key, rotation @ values.atPoint3(key) + translation)
     layout = MODELS["ct"]
@@ -176,15 +180,16 @@ def observability_of(model: ModelGraph, values: gtsam.Values, scene: Scene) -> O
     n_parameter = sum(b.shape[1] for b in parameter_blocks)
     matrix = sp.hstack(parameter_blocks + nuisance, format="csc")
     return analyse(matrix, np.arange(n_parameter), tuple(names), np.arange(n_parameter, matrix.shape[1]),
-                   gauges=lambda: _gauge_directions(model, values, scene, named))  # only tried if a null space exists
+                   gauges=lambda: gauge_directions(model, values, scene, named))  # only tried if a null space exists
 
 
-def _gauge_directions(model: ModelGraph, values: gtsam.Values, scene: Scene,
-                      named: dict[int, tuple[list[str], np.ndarray, np.ndarray]]) -> list[tuple[str, np.ndarray]]:
-    """Each rigid motion's direction over the named parameter components (unscaled)."""
+def gauge_directions(model: ModelGraph, values: gtsam.Values, scene: Scene,
+                     named: dict[int, tuple[list[str], np.ndarray, np.ndarray]]) -> list[tuple[str, np.ndarray]]:
+    """Each rigid motion's direction over the named parameter components (unscaled); only the unknowns of
+    ``values`` are read (the direction is over them)."""
     out = []
     for name, motion in zip(GAUGE_NAMES, _gauge_motions(scene)):
-        moved = rigid_motion(model, values, motion)
+        moved = rigid_motion(model, values, motion, unknowns_only=True)
         delta = values.localCoordinates(moved)
         parts = []
         for unknown in model.unknowns:

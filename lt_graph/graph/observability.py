@@ -153,9 +153,19 @@ def analyse(jacobian: sp.spmatrix, parameter_columns: np.ndarray, names: tuple[s
         # the parameter columns with the nuisance's span projected out: its singular values are those of the
         # Schur complement's square root, without the squaring (eigenvalues of S carry ~1e-8 relative noise)
         reduced = a_p - a_n @ solved
+    if reduced.shape[1] and reduced.shape[0] > reduced.shape[1]:  # a kinematic log: many rows, few parameters
+        reduced = np.linalg.qr(reduced, mode="r")  # R has the same SVD
+    return analyse_reduced(reduced, names, norms[parameter_columns], notes, gauges)
+
+
+def analyse_reduced(reduced: np.ndarray, names: tuple[str, ...], column_norms: np.ndarray, notes=(),
+                    gauges: Sequence[tuple[str, np.ndarray]] | Callable[[], Sequence] = ()) -> Observability:
+    """The rest of :func:`analyse` from the *reduced* parameter columns (nuisance projected out, columns scaled
+    to unit norm; or its square ``R`` factor, which has the same singular values): singular values, null
+    space, gauges, readable directions.  ``column_norms``: the parameter columns' norms before scaling."""
+    notes = list(notes)
+    norms = np.asarray(column_norms, float)
     if reduced.shape[1]:
-        if reduced.shape[0] > reduced.shape[1]:  # a kinematic log: many rows, few parameters; R has the same SVD
-            reduced = np.linalg.qr(reduced, mode="r")
         _, singular, vt = np.linalg.svd(reduced, full_matrices=True)
         singular = np.concatenate([singular, np.zeros(reduced.shape[1] - len(singular))])
         vectors = vt.T
@@ -165,7 +175,7 @@ def analyse(jacobian: sp.spmatrix, parameter_columns: np.ndarray, names: tuple[s
     null = vectors[:, zero]
     if callable(gauges):
         gauges = gauges() if null.shape[1] else ()
-    gauge_names, gauge_basis, rest = _split_gauges(null, gauges, norms[parameter_columns])
+    gauge_names, gauge_basis, rest = _split_gauges(null, gauges, norms)
     basis = np.hstack([gauge_basis, _readable_basis(rest)])
     directions, direction_notes = [], list(gauge_names) + [None] * rest.shape[1]
     for k in range(basis.shape[1]):
@@ -174,7 +184,7 @@ def analyse(jacobian: sp.spmatrix, parameter_columns: np.ndarray, names: tuple[s
         shown = np.flatnonzero(np.abs(column) >= SHOWN_COMPONENT)
         shown = shown[np.argsort(-np.abs(column[shown]))]
         directions.append({names[i]: float(column[i]) for i in shown})
-    return Observability(tuple(names), singular, null, tuple(directions), tuple(notes), norms[parameter_columns],
+    return Observability(tuple(names), singular, null, tuple(directions), tuple(notes), norms,
                          tuple(direction_notes))
 
 

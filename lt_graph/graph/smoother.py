@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
+from numba import njit
 
 from factors.switching import interval_costs
 
@@ -71,6 +72,16 @@ from .stack import with_large_stack
 
 MODE_NAMES = ("cv", "ca", "ct")
 STRATEGIES = ("imm", "viterbi")
+ENGINES = ("batched", "gtsam")
+
+
+def batch_supported(log: Log, scene: Scene) -> bool:
+    """Whether the batched engine evaluates every reading of ``log``: all its trackers spherical or Cartesian
+    (Leica-corrected and gimbal-mirror readings, whose noise may follow the estimate, go through GTSAM)."""
+    from ..models.readings import instrument_of
+    from .batched import batched_kinds
+
+    return all(type(instrument_of(scene.tracker(t))) in batched_kinds() for t in log.tracker_ids)
 
 
 @dataclass(frozen=True)
@@ -94,6 +105,9 @@ class SmootherOptions:
     manoeuvre_margin_s: float = 0.02  # CV intervals this close to a CA / CT stretch take its mode (docstring)
     marginals: bool = True
     progress: bool = True
+    # "batched": the graph evaluated in batches and solved by its arrow structure (lt_graph.graph.batched, .arrow),
+    # for logs whose trackers are all spherical or Cartesian; "gtsam": the GTSAM factor graph itself (every model)
+    engine: str = "batched"
 
 
 @dataclass(eq=False)
@@ -101,7 +115,7 @@ class SmootherResult:
     path: PathEstimate | None
     parameters: ParameterSet
     model: ModelGraph
-    values: gtsam.Values
+    values_source: object  # the solution: a gtsam.Values, or a callable that makes it (see ``values``)
     filter_path: PathEstimate | None
     whitened: np.ndarray  # (n_readings, 3) whitened residuals, NaN for absent components
     covariance_names: list[str] = field(default_factory=list)  # named components of the unknowns
@@ -110,6 +124,13 @@ class SmootherResult:
     seconds: dict = field(default_factory=dict)
     observability: Observability | None = None  # of the unknowns at the solution (None without unknowns)
     warnings: list[str] = field(default_factory=list)  # what the data do not determine
+
+    @property
+    def values(self) -> gtsam.Values:
+        """Every variable of the solution (made on first use by the batched engine: one insert per epoch)."""
+        if callable(self.values_source):
+            self.values_source = self.values_source()
+        return self.values_source
 
 
 def _say(options: SmootherOptions, message: str) -> None:
@@ -256,9 +277,51 @@ def motion_settings(scene: Scene, options: SmootherOptions) -> MotionSettings | 
 
 def mode_costs(model: ModelGraph, values: gtsam.Values, motion: MotionSettings) -> np.ndarray:
     """(n_intervals, 4): negative log-likelihood of each interval under cv, ca, ct and switch at ``values``."""
-    return interval_costs(("cv", "ca", "ct", "switch"), _states_of(model, values), model.epoch_times, motion.psd,
-                          turn_rate_psd=motion.turn_rate_psd, sigma_idle=motion.sigma_idle,
-                          sigma_switch=motion.sigma_switch, sigma_turn_switch=motion.sigma_turn_switch)
+    return state_costs(_states_of(model, values), model.epoch_times, motion)
+
+
+def state_costs(states: np.ndarray, times: np.ndarray, motion: MotionSettings) -> np.ndarray:
+    """(n_intervals, 4): negative log-likelihood of each interval under cv, ca, ct and switch, from the states."""
+    return interval_costs(("cv", "ca", "ct", "switch"), states, times, motion.psd, turn_rate_psd=motion.turn_rate_psd,
+                          sigma_idle=motion.sigma_idle, sigma_switch=motion.sigma_switch,
+                          sigma_turn_switch=motion.sigma_turn_switch)
+
+
+def reestimated_modes(states: np.ndarray, times: np.ndarray, motion: MotionSettings, scene: Scene, log: Log,
+                      options: SmootherOptions) -> list[str]:
+    """One Viterbi re-estimation (module docstring, step 2) from smoothed ``states`` at ``times``."""
+    modes = widen_manoeuvres(viterbi_modes(state_costs(states, times, motion), scene.motion.transition_matrix,
+                                           scene.motion.models), times, options.manoeuvre_margin_s)
+    if options.gap_epoch_s is not None:
+        modes = gap_modes(modes, observed_epochs(log, options.gap_epoch_s)[1], scene.motion.models)
+    return modes
+
+
+@njit(cache=True)
+def _viterbi_path(emission_same, emission_enter, log_transition, start):
+    """The Viterbi recursion over intervals (compiled: one step per interval, r x r each)."""
+    n, r = emission_same.shape
+    back = np.empty((n, r), np.int8)
+    score = start + emission_same[0]
+    for j in range(r):
+        back[0, j] = j
+    new = np.empty(r)
+    for k in range(1, n):
+        for cur in range(r):
+            best, arg = np.inf, 0
+            for prev in range(r):
+                emission = emission_same[k, cur] if prev == cur else emission_enter[k, cur]
+                total = score[prev] - log_transition[prev, cur] + emission
+                if total < best:
+                    best, arg = total, prev
+            back[k, cur] = arg
+            new[cur] = best
+        score[:] = new
+    path = np.empty(n, np.int64)
+    path[-1] = int(np.argmin(score))
+    for k in range(n - 1, 0, -1):
+        path[k - 1] = back[k, path[k]]
+    return path
 
 
 def viterbi_modes(costs: np.ndarray, transition: np.ndarray, models: tuple[str, ...]) -> list[str]:
@@ -272,19 +335,8 @@ def viterbi_modes(costs: np.ndarray, transition: np.ndarray, models: tuple[str, 
     n = costs.shape[0]
     emission_same = costs[:, index]  # staying in (or, for cv, entering) a mode
     emission_enter = np.where(np.array([m in ("ca", "ct") for m in models]), costs[:, 3:4], emission_same)
-    score = -np.log(1.0 / r) + emission_same[0]
-    back = np.empty((n, r), np.int8)
-    back[0] = np.arange(r)
-    same = np.eye(r, dtype=bool)
-    for k in range(1, n):
-        emission = np.where(same, emission_same[k][None, :], emission_enter[k][None, :])  # [prev, cur]
-        total = score[:, None] - log_transition + emission
-        back[k] = np.argmin(total, axis=0)
-        score = total[back[k], np.arange(r)]
-    path = np.empty(n, np.int64)
-    path[-1] = int(np.argmin(score))
-    for k in range(n - 1, 0, -1):
-        path[k - 1] = back[k, path[k]]
+    path = _viterbi_path(np.ascontiguousarray(emission_same), np.ascontiguousarray(emission_enter),
+                         np.ascontiguousarray(log_transition), -np.log(1.0 / r))
     return [models[i] for i in path]
 
 
@@ -322,6 +374,17 @@ def whitened_residuals(model: ModelGraph, values: gtsam.Values, log: Log) -> np.
 def prepare(log: Log, scene: Scene, options: SmootherOptions, seconds: dict | None = None):
     """Initial values and the graph (before any solve): ``(model, motion settings, IMM path or None, points)``."""
     seconds = {} if seconds is None else seconds
+    motion, filtered, states, modes, points = initial_guess(log, scene, options, seconds)
+    start = time.perf_counter()
+    _say(options, f"building the graph ({len(log)} readings)")
+    model = build(log, scene, states, modes, motion, points, robust=options.robust, robust_k=options.robust_k,
+                  gap_epoch_s=options.gap_epoch_s)
+    seconds["build"] = time.perf_counter() - start
+    return model, motion, filtered, points
+
+
+def initial_guess(log: Log, scene: Scene, options: SmootherOptions, seconds: dict):
+    """``(motion settings, IMM path or None, epoch states or None, interval modes or None, points)``."""
     motion = motion_settings(scene, options)
     filtered = None
     states = modes = None
@@ -340,12 +403,7 @@ def prepare(log: Log, scene: Scene, options: SmootherOptions, seconds: dict | No
             modes = gap_modes(modes, observed, scene.motion.models)
     seconds["filter"] = time.perf_counter() - start
     points = initial_points(log, scene)
-    start = time.perf_counter()
-    _say(options, f"building the graph ({len(log)} readings)")
-    model = build(log, scene, states, modes, motion, points, robust=options.robust, robust_k=options.robust_k,
-                  gap_epoch_s=options.gap_epoch_s)
-    seconds["build"] = time.perf_counter() - start
-    return model, motion, filtered, points
+    return motion, filtered, states, modes, points
 
 
 def smooth(log: Log, scene: Scene, options: SmootherOptions | None = None) -> SmootherResult:
@@ -356,6 +414,12 @@ def smooth(log: Log, scene: Scene, options: SmootherOptions | None = None) -> Sm
 def _smooth(log: Log, scene: Scene, options: SmootherOptions) -> SmootherResult:
     if options.strategy not in STRATEGIES:
         raise ValueError(f"strategy must be one of {STRATEGIES}")
+    if options.engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}")
+    if options.engine == "batched" and batch_supported(log, scene):
+        from .batched_smoother import smooth_batched
+
+        return smooth_batched(log, scene, options)
     seconds: dict[str, float] = {}
     model, motion, filtered, points = prepare(log, scene, options, seconds)
     start = time.perf_counter()
@@ -366,11 +430,7 @@ def _smooth(log: Log, scene: Scene, options: SmootherOptions) -> SmootherResult:
     if len(model.epoch_keys) > 1 and options.strategy == "viterbi" and scene.motion is not None:  # intervals to label
         for _ in range(options.passes):
             _say(options, "re-estimating the modes from the smoothed states (Viterbi)")
-            costs = mode_costs(model, values, motion)
-            modes = widen_manoeuvres(viterbi_modes(costs, scene.motion.transition_matrix, scene.motion.models),
-                                     model.epoch_times, options.manoeuvre_margin_s)
-            if options.gap_epoch_s is not None:
-                modes = gap_modes(modes, observed_epochs(log, options.gap_epoch_s)[1], scene.motion.models)
+            modes = reestimated_modes(_states_of(model, values), model.epoch_times, motion, scene, log, options)
             model = with_modes(model, modes, motion)
             warm = _warm_start(model, values)
             result = _solve(model, warm, options)
@@ -420,18 +480,23 @@ def _warm_start(model: ModelGraph, values: gtsam.Values) -> gtsam.Values:
 
 
 def _path(model: ModelGraph, values: gtsam.Values, marginals: Marginals | None) -> PathEstimate:
-    layout = MODELS["ct"]
     states = _states_of(model, values)
     if marginals is not None:
         covariance = marginals.position_covariances(model.epoch_keys, "ct")
     else:
         covariance = np.full((len(states), 3, 3), np.nan)
+    return path_of(model.epoch_times, states, covariance, model.interval_modes)
+
+
+def path_of(times: np.ndarray, states: np.ndarray, covariance: np.ndarray, interval_modes: list[str]) -> PathEstimate:
+    """The path rows: positions, velocities, position covariances, the modes as one-hot columns."""
+    layout = MODELS["ct"]
     modes = {m: np.zeros(len(states)) for m in MODE_NAMES}
     if len(states):
-        modes[model.interval_modes[0] if model.interval_modes else "cv"][0] = 1.0
-        for k, mode in enumerate(model.interval_modes):
+        modes[interval_modes[0] if interval_modes else "cv"][0] = 1.0
+        for k, mode in enumerate(interval_modes):
             modes[mode][k + 1] = 1.0
-    return PathEstimate(model.epoch_times, states[:, layout.position_index], states[:, layout.velocity_index],
+    return PathEstimate(times, states[:, layout.position_index], states[:, layout.velocity_index],
                         covariance, modes)
 
 
@@ -442,5 +507,5 @@ def consistency(path: PathEstimate, truth_position: np.ndarray) -> np.ndarray:
 
 
 __all__ = ["SmootherOptions", "SmootherResult", "smooth", "STRATEGIES", "viterbi_modes", "mode_costs",
-           "motion_settings", "widen_manoeuvres",
+           "motion_settings", "widen_manoeuvres", "ENGINES", "batch_supported",
            "initial_states", "imm_modes", "consistency"]

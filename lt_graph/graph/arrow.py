@@ -1,0 +1,428 @@
+"""The smoother's normal equations by their structure: a chain of epoch states, independent points, a border.
+
+A log's Gauss-Newton system ``(H + lambda I) delta = -g`` has a fixed shape.  The epoch states
+(10 each) form a chain: a reading touches one epoch, a motion factor two neighbours, so their
+block of ``H`` is block-tridiagonal.  Static points (3 each) touch no other point.  The instrument
+unknowns (poses, latencies, offsets, alignments, planes: a few tens of columns) are the *border*
+every reading may touch.  Ordered chain, points, border, the matrix is an arrowhead::
+
+    [ A_chain    0       B_chain ]
+    [ 0        A_points  B_points]
+    [ B^T        B^T     C       ]
+
+Eliminating chain and points first (a block Cholesky ``A = L L^T`` of the chain, one ``3 x 3``
+Cholesky per point) leaves the Schur complement ``S = C - B^T A^-1 B`` on the border, a dense
+matrix of the border's size; its solve is sent back through the chain.  Every step is linear in
+the number of epochs, and the memory is the blocks themselves (the factorisation overwrites them).
+This is the elimination order that GTSAM's multifrontal solver would choose for this graph with
+the border constrained last (its Bayes tree is the chain's clique path with the border at its
+root); here it runs over flat arrays in compiled loops instead of one C++ object per factor.
+
+Marginals (Rauch-Tung-Striebel in information form, a *selected inversion*): with ``A = L L^T``,
+``L`` block lower-bidiagonal with diagonal ``L_k`` and sub-diagonal ``M_k``, ``Z_k = L_k^-1``,
+``T_k = M_k Z_k``, the chain's own covariance blocks follow backwards from the last epoch::
+
+    Sigma_kk = Z_k^T Z_k + T_k^T Sigma_{k+1,k+1} T_k
+
+and the border adds ``X_k S^-1 X_k^T`` with ``X = A^-1 B`` (one backward pass over the border's
+columns).  The border's joint covariance is ``S^-1``.  The same quantities as ``gtsam.Marginals``
+(test), in O(N) time and with only the requested blocks stored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+__all__ = ["ArrowSystem", "NotPositiveDefinite"]
+
+
+class NotPositiveDefinite(ArithmeticError):
+    """A pivot of the elimination is not positive: the system is indeterminate (or lambda too small)."""
+
+
+# ----------------------------------------------------------------------------------------- small dense kernels
+
+@njit(cache=True)
+def _cholesky(a) -> bool:
+    """In-place lower Cholesky of the square ``a`` (upper triangle zeroed); False if a pivot is not positive."""
+    n = a.shape[0]
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= a[j, k] * a[j, k]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        a[j, j] = d
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for k in range(j):
+                s -= a[i, k] * a[j, k]
+            a[i, j] = s / d
+        for i in range(j):
+            a[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _forward(lower, b):
+    """``b <- L^-1 b`` for a matrix ``b`` (n, m)."""
+    n, m = b.shape
+    for c in range(m):
+        for i in range(n):
+            s = b[i, c]
+            for k in range(i):
+                s -= lower[i, k] * b[k, c]
+            b[i, c] = s / lower[i, i]
+
+
+@njit(cache=True)
+def _forward_vector(lower, b):
+    n = b.shape[0]
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= lower[i, k] * b[k]
+        b[i] = s / lower[i, i]
+
+
+@njit(cache=True)
+def _backward(lower, b):
+    """``b <- L^-T b`` for a matrix ``b`` (n, m)."""
+    n, m = b.shape
+    for c in range(m):
+        for i in range(n - 1, -1, -1):
+            s = b[i, c]
+            for k in range(i + 1, n):
+                s -= lower[k, i] * b[k, c]
+            b[i, c] = s / lower[i, i]
+
+
+@njit(cache=True)
+def _backward_vector(lower, b):
+    n = b.shape[0]
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for k in range(i + 1, n):
+            s -= lower[k, i] * b[k]
+        b[i] = s / lower[i, i]
+
+
+# ----------------------------------------------------------------------------------------- elimination
+
+@njit(cache=True)
+def _factor_chain(D, E, B, r, lam):
+    """Block Cholesky of the chain, in place: ``D[k] <- L_k``, ``E[k] <- M_k``, ``B[k] <- Y_k = (L^-1 B)_k``,
+    ``r[k] <- (L^-1 r)_k``.  Returns the first epoch whose pivot failed, or -1.  Explicit loops: for blocks
+    of ten, a BLAS call (and its allocation) costs more than the arithmetic."""
+    n, s = D.shape[0], D.shape[1]
+    nb = B.shape[2]
+    for k in range(n):
+        dk = D[k]
+        for i in range(s):
+            dk[i, i] += lam
+        if k > 0:
+            m = E[k - 1]
+            bk, bp, rk, rp = B[k], B[k - 1], r[k], r[k - 1]
+            for i in range(s):
+                for j in range(i + 1):  # the lower triangle is all the Cholesky reads
+                    acc = 0.0
+                    for l in range(s):
+                        acc += m[i, l] * m[j, l]
+                    dk[i, j] -= acc
+                for c in range(nb):
+                    acc = 0.0
+                    for l in range(s):
+                        acc += m[i, l] * bp[l, c]
+                    bk[i, c] -= acc
+                acc = 0.0
+                for l in range(s):
+                    acc += m[i, l] * rp[l]
+                rk[i] -= acc
+        if not _cholesky(dk):
+            return k
+        _forward(dk, B[k])
+        _forward_vector(dk, r[k])
+        if k < n - 1:
+            ek = E[k]  # H_{k,k+1}; M_k = H_{k+1,k} L_k^-T = (L_k^-1 H_{k,k+1})^T
+            _forward(dk, ek)
+            for i in range(s):
+                for j in range(i + 1, s):
+                    t = ek[i, j]
+                    ek[i, j] = ek[j, i]
+                    ek[j, i] = t
+    return -1
+
+
+@njit(cache=True)
+def _factor_points(D, B, r, lam):
+    """Each point's block eliminated on its own (the same outputs as :func:`_factor_chain`)."""
+    s = D.shape[1]
+    for j in range(D.shape[0]):
+        dj = D[j]
+        for i in range(s):
+            dj[i, i] += lam
+        if not _cholesky(dj):
+            return j
+        _forward(dj, B[j])
+        _forward_vector(dj, r[j])
+    return -1
+
+
+@njit(cache=True)
+def _schur(Y, y, S, rhs):
+    """``S -= sum Y_k^T Y_k``, ``rhs -= sum Y_k^T y_k``."""
+    s, nb = Y.shape[1], Y.shape[2]
+    for k in range(Y.shape[0]):
+        yk, vk = Y[k], y[k]
+        for a in range(nb):
+            acc = 0.0
+            for l in range(s):
+                acc += yk[l, a] * vk[l]
+            rhs[a] -= acc
+            for b in range(a + 1):
+                acc = 0.0
+                for l in range(s):
+                    acc += yk[l, a] * yk[l, b]
+                S[a, b] -= acc
+                if b != a:
+                    S[b, a] -= acc
+
+
+@njit(cache=True)
+def _back_chain(D, E, Y, y, border_delta, out):
+    """``out = L^-T (y - Y delta_b)`` through the chain (last epoch first)."""
+    n, s, nb = D.shape[0], D.shape[1], Y.shape[2]
+    w = np.empty(s)
+    for k in range(n - 1, -1, -1):
+        yk = Y[k]
+        for i in range(s):
+            acc = y[k, i]
+            for c in range(nb):
+                acc -= yk[i, c] * border_delta[c]
+            if k < n - 1:
+                m = E[k]
+                for l in range(s):
+                    acc -= m[l, i] * out[k + 1, l]
+            w[i] = acc
+        _backward_vector(D[k], w)
+        out[k] = w
+
+
+@njit(cache=True)
+def _back_points(D, Y, y, border_delta, out):
+    for j in range(D.shape[0]):
+        w = y[j] - Y[j] @ border_delta
+        _backward_vector(D[j], w)
+        out[j] = w
+
+
+@njit(cache=True)
+def _chain_border_solve(D, E, Y):
+    """``Y <- X = L^-T Y`` in place (``A^-1 B`` from ``L^-1 B``), last epoch first."""
+    n, s, nb = D.shape[0], D.shape[1], Y.shape[2]
+    for k in range(n - 1, -1, -1):
+        if k < n - 1:
+            m, yk, yn = E[k], Y[k], Y[k + 1]
+            for i in range(s):
+                for c in range(nb):
+                    acc = 0.0
+                    for l in range(s):
+                        acc += m[l, i] * yn[l, c]
+                    yk[i, c] -= acc
+        _backward(D[k], Y[k])
+
+
+@njit(cache=True)
+def _point_border_solve(D, Y):
+    for j in range(D.shape[0]):
+        _backward(D[j], Y[j])
+
+
+@njit(cache=True)
+def _chain_marginals(D, E, X, border_covariance, index, out):
+    """Selected inversion (module docstring): ``out[k] = Sigma_kk[index, index]`` for every epoch."""
+    n, s, nb = D.shape[0], D.shape[1], X.shape[2]
+    m = index.shape[0]
+    nxt = np.zeros((s, s))
+    sigma = np.zeros((s, s))
+    z = np.empty((s, s))
+    t = np.empty((s, s))
+    u = np.empty((s, s))
+    xs = np.empty((m, nb))
+    for k in range(n - 1, -1, -1):
+        for i in range(s):
+            for j in range(s):
+                z[i, j] = 1.0 if i == j else 0.0
+        _forward(D[k], z)  # Z_k = L_k^-1 (lower triangular)
+        for i in range(s):
+            for j in range(i + 1):
+                acc = 0.0
+                for l in range(i, s):  # z[l, i] = 0 for l < i
+                    acc += z[l, i] * z[l, j]
+                sigma[i, j] = acc
+        if k < n - 1:
+            mk = E[k]
+            for i in range(s):  # T = M_k Z_k
+                for j in range(s):
+                    acc = 0.0
+                    for l in range(j, s):
+                        acc += mk[i, l] * z[l, j]
+                    t[i, j] = acc
+            for i in range(s):  # U = Sigma_{k+1} T
+                for j in range(s):
+                    acc = 0.0
+                    for l in range(s):
+                        acc += nxt[i, l] * t[l, j]
+                    u[i, j] = acc
+            for i in range(s):  # Sigma += T^T U
+                for j in range(i + 1):
+                    acc = 0.0
+                    for l in range(s):
+                        acc += t[l, i] * u[l, j]
+                    sigma[i, j] += acc
+        for i in range(s):
+            for j in range(i):
+                sigma[j, i] = sigma[i, j]
+        for i in range(s):
+            for j in range(s):
+                nxt[i, j] = sigma[i, j]
+        xk = X[k]
+        for a in range(m):
+            for c in range(nb):
+                acc = 0.0
+                for d in range(nb):
+                    acc += xk[index[a], d] * border_covariance[d, c]
+                xs[a, c] = acc
+        for a in range(m):
+            for b in range(m):
+                acc = sigma[index[a], index[b]]
+                for c in range(nb):
+                    acc += xs[a, c] * xk[index[b], c]
+                out[k, a, b] = acc
+
+
+@njit(cache=True)
+def _point_marginals(D, X, border_covariance, out):
+    s = D.shape[1]
+    eye = np.eye(s)
+    for j in range(D.shape[0]):
+        z = eye.copy()
+        _forward(D[j], z)
+        xj = X[j]
+        out[j] = z.T @ z + xj @ border_covariance @ xj.T
+
+
+# ----------------------------------------------------------------------------------------- the system
+
+@dataclass
+class ArrowSystem:
+    """``H`` and the gradient ``g`` of ``0.5 |J delta + r|^2`` in arrowhead blocks (module docstring).
+
+    ``chain_diagonal`` (N, s, s), ``chain_next`` (N-1, s, s) = ``H[k, k+1]``, ``chain_border`` (N, s, b),
+    ``chain_gradient`` (N, s); the same for points (P, p, p), (P, p, b), (P, p); ``border`` (b, b) and
+    ``border_gradient`` (b,).  :meth:`solve` and :meth:`marginals` overwrite the blocks (factorise in place).
+    """
+
+    chain_diagonal: np.ndarray
+    chain_next: np.ndarray
+    chain_border: np.ndarray
+    chain_gradient: np.ndarray
+    point_diagonal: np.ndarray
+    point_border: np.ndarray
+    point_gradient: np.ndarray
+    border: np.ndarray
+    border_gradient: np.ndarray
+    factored: bool = False
+
+    @classmethod
+    def zeros(cls, n_epochs: int, state_dim: int, n_points: int, point_dim: int, border_dim: int) -> "ArrowSystem":
+        return cls(np.zeros((n_epochs, state_dim, state_dim)), np.zeros((max(n_epochs - 1, 0), state_dim, state_dim)),
+                   np.zeros((n_epochs, state_dim, border_dim)), np.zeros((n_epochs, state_dim)),
+                   np.zeros((n_points, point_dim, point_dim)), np.zeros((n_points, point_dim, border_dim)),
+                   np.zeros((n_points, point_dim)), np.zeros((border_dim, border_dim)), np.zeros(border_dim))
+
+    def clear(self) -> None:
+        """Every block zero again (for the next linearisation into the same memory)."""
+        for a in (self.chain_diagonal, self.chain_next, self.chain_border, self.chain_gradient, self.point_diagonal,
+                  self.point_border, self.point_gradient, self.border, self.border_gradient):
+            a.fill(0.0)
+        self.factored = False
+
+    @property
+    def border_dim(self) -> int:
+        return self.border.shape[0]
+
+    def _eliminate(self, lam: float):
+        if self.factored:
+            raise RuntimeError("the system is factorised already (its blocks were overwritten)")
+        self.factored = True
+        r_chain, r_points = -self.chain_gradient, -self.point_gradient
+        bad = _factor_chain(self.chain_diagonal, self.chain_next, self.chain_border, r_chain, lam) \
+            if len(self.chain_diagonal) else -1
+        if bad >= 0:
+            raise NotPositiveDefinite(f"epoch {bad}: pivot not positive")
+        bad = _factor_points(self.point_diagonal, self.point_border, r_points, lam) if len(self.point_diagonal) else -1
+        if bad >= 0:
+            raise NotPositiveDefinite(f"point {bad}: pivot not positive")
+        schur = self.border + lam * np.eye(self.border_dim)
+        rhs = -self.border_gradient.copy()
+        if self.border_dim:
+            _schur(self.chain_border, r_chain, schur, rhs)
+            _schur(self.point_border, r_points, schur, rhs)
+        return r_chain, r_points, 0.5 * (schur + schur.T), rhs
+
+    def solve(self, lam: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(H + lam I) delta = -g``: ``(delta_chain (N, s), delta_points (P, p), delta_border (b,))``."""
+        r_chain, r_points, schur, rhs = self._eliminate(lam)
+        border_delta = _border_solve(schur, rhs)
+        chain = np.empty_like(r_chain)
+        points = np.empty_like(r_points)
+        if len(chain):
+            _back_chain(self.chain_diagonal, self.chain_next, self.chain_border, r_chain, border_delta, chain)
+        if len(points):
+            _back_points(self.point_diagonal, self.point_border, r_points, border_delta, points)
+        return chain, points, border_delta
+
+    def marginals(self, state_index) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """At ``lambda = 0``: every epoch's covariance block over ``state_index`` (N, m, m), every point's
+        (P, p, p), and the border's joint covariance (b, b)."""
+        _, _, schur, _ = self._eliminate(0.0)
+        border_covariance = _border_inverse(schur)
+        index = np.asarray(state_index, np.int64)
+        chain = np.empty((len(self.chain_diagonal), len(index), len(index)))
+        points = np.empty(self.point_diagonal.shape)
+        if len(chain):
+            _chain_border_solve(self.chain_diagonal, self.chain_next, self.chain_border)
+            _chain_marginals(self.chain_diagonal, self.chain_next, self.chain_border, border_covariance, index, chain)
+        if len(points):
+            _point_border_solve(self.point_diagonal, self.point_border)
+            _point_marginals(self.point_diagonal, self.point_border, border_covariance, points)
+        return chain, points, border_covariance
+
+
+def _border_solve(schur: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    if not len(rhs):
+        return np.zeros(0)
+    lower = schur.copy()
+    if not _cholesky(lower):
+        raise NotPositiveDefinite("border: the Schur complement is not positive definite")
+    x = rhs.copy()
+    _forward_vector(lower, x)
+    _backward_vector(lower, x)
+    return x
+
+
+def _border_inverse(schur: np.ndarray) -> np.ndarray:
+    n = schur.shape[0]
+    if not n:
+        return np.zeros((0, 0))
+    lower = schur.copy()
+    if not _cholesky(lower):
+        raise NotPositiveDefinite("border: the Schur complement is not positive definite")
+    z = np.eye(n)
+    _forward(lower, z)
+    return z.T @ z

@@ -1,0 +1,135 @@
+"""Levenberg-Marquardt on a :class:`~lt_graph.graph.batched.BatchProblem`: the rules of :mod:`.solver`, the
+linear algebra of :mod:`.arrow`.
+
+The loop is :func:`lt_graph.graph.solver.optimize` (GTSAM's ``LevenbergMarquardtOptimizer``) step for
+step, with the same :class:`~lt_graph.graph.solver.SolverParams`: the damping ``lambda I`` on every
+variable, a step accepted when the linearised decrease exceeds eps times the old linearised error and
+the model fidelity exceeds ``min_model_fidelity``, the same lambda updates and stopping rules.  Only
+the evaluation (batched) and the solve (arrowhead elimination, linear in the epochs) differ; the
+linearised decrease is ``-g^T delta - 1/2 delta^T H delta = -1/2 g^T delta + 1/2 lambda |delta|^2``
+(from ``(H + lambda I) delta = -g``), so ``H`` is not kept once factorised: a rejected step
+re-linearises at the same point (the same numbers) and factorises again with the larger lambda.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .arrow import NotPositiveDefinite
+from .batched import BatchProblem, BatchValues
+from .solver import SolverParams, SolverResult, _check_convergence
+
+__all__ = ["optimize_batched"]
+
+_EPS = np.finfo(float).eps
+
+
+def _dot(a: tuple, b: tuple) -> float:
+    return float(sum(np.vdot(x, y) for x, y in zip(a, b)))
+
+
+def _gradient(system) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return system.chain_gradient.copy(), system.point_gradient.copy(), system.border_gradient.copy()
+
+
+def optimize_batched(problem: BatchProblem, initial: BatchValues, params: SolverParams | None = None,
+                     progress=None) -> SolverResult:
+    """Minimise ``problem.error`` from ``initial`` (not modified); the result's ``values`` is a ``BatchValues``.
+
+    ``progress(iteration, error)`` is called after every outer iteration.
+    """
+    p = params or SolverParams()
+    if p.method not in ("lm", "gn"):
+        raise ValueError(f"method must be 'lm' or 'gn', got {p.method!r}")
+    start = time.perf_counter()
+    values = initial.copy()
+    error = problem.error(values)
+    result = SolverResult(values, error, error, 0, 0, p.lambda_initial, False, "", [])
+    if error <= p.error_tol:
+        result.converged, result.reason = True, "error below error_tol"
+        return result
+    if p.max_iterations <= 0:
+        result.reason = "max_iterations"
+        return result
+    lam, factor = p.lambda_initial, p.lambda_factor
+    iterations = inner = 0
+    reason = ""
+    converged = False
+    while True:
+        current = error
+        if p.method == "gn":
+            system, _ = problem.linearize(values, reuse=True)
+            try:
+                delta = system.solve(0.0)
+            except NotPositiveDefinite as exc:
+                raise RuntimeError("Gauss-Newton: indeterminate linear system (under-constrained variables?)") from exc
+            values = problem.retract(values, delta)
+            error = problem.error(values)
+            iterations += 1
+            inner += 1
+        else:
+            system = None
+            while True:  # tryLambda until it returns true
+                if system is None:
+                    system, old_linear = problem.linearize(values, reuse=True)
+                gradient = _gradient(system)
+                try:
+                    delta = system.solve(lam)
+                except NotPositiveDefinite:
+                    delta = None
+                system = None  # factorised: a further lambda needs the blocks again
+                success = stop_search = False
+                new_values = None
+                if delta is not None:
+                    lin_change = -0.5 * _dot(gradient, delta) + 0.5 * lam * _dot(delta, delta)
+                    if lin_change >= 0.0:
+                        new_values = problem.retract(values, delta)
+                        new_error = problem.error(new_values)
+                        cost_change = error - new_error
+                        if lin_change > _EPS * old_linear:
+                            fidelity = cost_change / lin_change
+                            success = fidelity > p.min_model_fidelity
+                        if abs(cost_change) < p.relative_error_tol * error:
+                            stop_search = True
+                if success:
+                    values, error = new_values, new_error
+                    if p.use_fixed_lambda_factor:
+                        lam = lam / factor
+                    else:
+                        lam = lam * max(1.0 / 3.0, 1.0 - (2.0 * fidelity - 1.0) ** 3)
+                        factor = 2.0 * factor
+                    lam = max(p.lambda_lower_bound, lam)
+                    iterations += 1
+                    inner += 1
+                    break
+                if stop_search:
+                    break
+                lam *= factor
+                inner += 1
+                if not p.use_fixed_lambda_factor:
+                    factor *= 2.0
+                if lam >= p.lambda_upper_bound:
+                    reason = "lambda reached lambda_upper_bound"
+                    break
+        result.errors.append(error)
+        if progress is not None:
+            progress(iterations, error)
+        if iterations >= p.max_iterations:
+            reason = reason or "max_iterations"
+            converged = _check_convergence(p, current, error)[0] and not reason.startswith("lambda")
+            break
+        converged, why = _check_convergence(p, current, error)
+        if converged or not math.isfinite(current):
+            reason = reason or why or "error not finite"
+            if reason.startswith("lambda"):
+                converged = False
+            break
+        reason = ""
+    result.values, result.error = values, error
+    result.iterations, result.inner_iterations, result.lambda_ = iterations, inner, lam
+    result.converged, result.reason = bool(converged), reason
+    result.seconds = time.perf_counter() - start
+    return result

@@ -1,0 +1,151 @@
+"""The joint batch smoother on the batched engine: the steps of :mod:`lt_graph.graph.smoother`, in linear time.
+
+The same initial values (IMM front end), modes (IMM, then Viterbi re-estimation), gap epochs, robust
+losses, Levenberg-Marquardt rules and marginals as the GTSAM engine (``SmootherOptions(engine="gtsam")``);
+the graph is a :class:`~lt_graph.graph.batched.BatchProblem` (each factor type evaluated for all its
+instances at once), solved through its arrow structure (:mod:`lt_graph.graph.arrow`), its marginals by
+the selected inversion of the same factorisation.  A test holds the two engines' paths, parameters and
+sigmas equal to 1e-6 of a sigma on the shipped datasets.
+
+The result carries a :class:`~lt_graph.graph.build.ModelGraph` whose GTSAM ``graph`` (and ``initial``)
+is made only when something asks for it (the robust-weight report does): building a CustomFactor per
+reading is what the engine avoids.
+"""
+
+from __future__ import annotations
+
+import time
+
+import gtsam
+import numpy as np
+
+from ..io.parameters import ParameterSet
+from ..types import Log, Scene
+from .arrow import NotPositiveDefinite
+from .batch_solver import optimize_batched
+from .batched import BatchProblem, BatchValues
+from .build import ModelGraph, build
+from .determinacy import apply_observability
+from .marginals import Marginals, StructuredMarginals
+from .batched_observability import observability_batched
+from .naming import named_covariance, named_parameters
+from .solver import SolverParams
+
+__all__ = ["smooth_batched", "DeferredModelGraph"]
+
+
+class DeferredModelGraph(ModelGraph):
+    """A :class:`ModelGraph` of a batched solve: its layout at once, its GTSAM graph on first use."""
+
+    def __init__(self, problem: BatchProblem, initial_states: np.ndarray | None, initial_points: dict | None,
+                 options):
+        self._problem, self._states, self._points, self._options = problem, initial_states, initial_points, options
+        self._built: ModelGraph | None = None
+        self.epoch_times = problem.epoch_times
+        self.epoch_keys = problem.epoch_keys
+        self.point_keys = problem.point_keys
+        self.unknowns = problem.unknowns
+        n_priors = problem.parts.priors.size()
+        n_epochs = len(problem.epoch_keys)
+        first = n_priors + (1 if n_epochs else 0)
+        self.prior_factors = np.arange(first, dtype=int)
+        self.motion_factors = np.arange(first, first + max(n_epochs - 1, 0), dtype=int)
+        start = first + max(n_epochs - 1, 0)
+        self.reading_rows = np.arange(len(problem.log), dtype=int)
+        self.reading_factors = start + self.reading_rows
+
+    @property
+    def interval_modes(self) -> list[str]:
+        return self._problem.interval_modes
+
+    def _model(self) -> ModelGraph:
+        if self._built is None:
+            o = self._options
+            self._built = build(self._problem.log, self._problem.scene, self._states, self.interval_modes or None,
+                                self._problem.motion, self._points, robust=o.robust, robust_k=o.robust_k,
+                                gap_epoch_s=o.gap_epoch_s)
+        return self._built
+
+    @property
+    def graph(self) -> gtsam.NonlinearFactorGraph:
+        return self._model().graph
+
+    @property
+    def initial(self) -> gtsam.Values:
+        return self._model().initial
+
+
+def smooth_batched(log: Log, scene: Scene, options):
+    """:func:`lt_graph.graph.smoother.smooth` on the batched engine (the caller checked ``batch_supported``)."""
+    from .smoother import SmootherResult, _say, initial_guess, path_of, reestimated_modes
+
+    seconds: dict[str, float] = {}
+    motion, filtered, states, modes, points = initial_guess(log, scene, options, seconds)
+    start = time.perf_counter()
+    _say(options, f"building the batched graph ({len(log)} readings)")
+    problem = BatchProblem(log, scene, states, modes, motion, points, robust=options.robust,
+                           robust_k=options.robust_k, gap_epoch_s=options.gap_epoch_s)
+    seconds["build"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    params = SolverParams(max_iterations=options.max_iterations)
+    n_epochs = len(problem.epoch_keys)
+    _say(options, f"solving: {n_epochs} epochs, {len(problem.point_keys)} points, "
+                  f"{problem.border_dim} instrument unknown components")
+    result = optimize_batched(problem, problem.initial, params)
+    solves = [result]
+    if n_epochs > 1 and options.strategy == "viterbi" and scene.motion is not None:
+        for _ in range(options.passes):
+            _say(options, "re-estimating the modes from the smoothed states (Viterbi)")
+            problem.set_modes(reestimated_modes(result.values.states, problem.epoch_times, motion, scene, log,
+                                                options))
+            result = optimize_batched(problem, result.values, params)
+            solves.append(result)
+    values: BatchValues = result.values
+    seconds["solve"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    model = DeferredModelGraph(problem, states, points, options)
+    full_values = lambda: problem.gtsam_values(values)  # noqa: E731 - made on first use
+    marginals = None
+    if options.marginals:
+        _say(options, "marginal covariances")
+        marginals = structured_marginals(problem, values)
+        if marginals is None:  # a pivot of the Cholesky failed: GTSAM's marginals (with their QR fallback)
+            _say(options, "marginals: the elimination met a non-positive pivot; GTSAM's marginals instead")
+            marginals = Marginals(model.graph, full_values())
+    parameters = named_parameters(model, values.border, marginals, scene)
+    names, covariance = named_covariance(model, values.border, marginals) if marginals is not None \
+        else ([], np.zeros((0, 0)))
+    whitened = problem.whitened_residuals(values)
+    finite = whitened[np.isfinite(whitened)]
+    parameters = ParameterSet(parameters.parameters, float(np.sqrt(np.mean(finite**2))) if finite.size else None,
+                              int(finite.size))
+    path = None
+    if n_epochs:
+        covariance_path = marginals.position_covariances(problem.epoch_keys, "ct") if marginals is not None \
+            else np.full((n_epochs, 3, 3), np.nan)
+        path = path_of(problem.epoch_times, values.states, covariance_path, problem.interval_modes)
+    seconds["marginals"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    observability = None
+    if model.unknowns:
+        _say(options, "observability of the unknowns (measurement Jacobian, priors left out)")
+        observability = observability_batched(problem, values, scene, model)
+    parameters, warnings = apply_observability(parameters, observability, scene)
+    seconds["observability"] = time.perf_counter() - start
+    return SmootherResult(path, parameters, model, full_values, filtered, whitened, names, covariance, solves,
+                          seconds, observability, warnings)
+
+
+def structured_marginals(problem: BatchProblem, values: BatchValues) -> StructuredMarginals | None:
+    """The marginals by the arrowhead elimination at ``values``; None when a pivot is not positive."""
+    system, _ = problem.linearize(values, reuse=True)
+    try:
+        chain, points, border = system.marginals(np.asarray([0, 3, 6]))
+    except NotPositiveDefinite:
+        return None
+    point_keys = [problem.point_keys[j] for j in sorted(problem.point_index, key=problem.point_index.get)]
+    return StructuredMarginals(problem.epoch_keys, chain, point_keys, points, problem.border_keys,
+                               problem.border_dims, border)
