@@ -194,30 +194,38 @@ def _schur(Y, y, S, rhs):
 
 @njit(cache=True)
 def _back_chain(D, E, Y, y, border_delta, out):
-    """``out = L^-T (y - Y delta_b)`` through the chain (last epoch first)."""
+    """``out = L^-T (y - Y delta_b)`` through the chain (last epoch first; ``out`` may be ``y``).  Returns
+    ``sum y_k . (y_k - Y_k delta_b)`` = ``-g^T delta`` of the chain (``L^T delta = y - Y delta_b``)."""
     n, s, nb = D.shape[0], D.shape[1], Y.shape[2]
     w = np.empty(s)
+    total = 0.0
     for k in range(n - 1, -1, -1):
         yk = Y[k]
         for i in range(s):
             acc = y[k, i]
             for c in range(nb):
                 acc -= yk[i, c] * border_delta[c]
+            total += y[k, i] * acc
             if k < n - 1:
                 m = E[k]
                 for l in range(s):
                     acc -= m[l, i] * out[k + 1, l]
             w[i] = acc
         _backward_vector(D[k], w)
-        out[k] = w
+        for i in range(s):
+            out[k, i] = w[i]
+    return total
 
 
 @njit(cache=True)
 def _back_points(D, Y, y, border_delta, out):
+    total = 0.0
     for j in range(D.shape[0]):
         w = y[j] - Y[j] @ border_delta
+        total += y[j] @ w
         _backward_vector(D[j], w)
         out[j] = w
+    return total
 
 
 @njit(cache=True)
@@ -234,6 +242,30 @@ def _chain_border_solve(D, E, Y):
                         acc += m[l, i] * yn[l, c]
                     yk[i, c] -= acc
         _backward(D[k], Y[k])
+
+
+@njit(cache=True)
+def _chain_solve_columns(D, E, Z):
+    """``Z <- A^-1 Z`` for columns ``Z`` (N, s, m) with the factorised chain (``D`` = L, ``E`` = M)."""
+    n, s, m = Z.shape
+    for k in range(n):
+        if k > 0:
+            mk, zk, zp = E[k - 1], Z[k], Z[k - 1]
+            for i in range(s):
+                for c in range(m):
+                    acc = 0.0
+                    for l in range(s):
+                        acc += mk[i, l] * zp[l, c]
+                    zk[i, c] -= acc
+        _forward(D[k], Z[k])
+    _chain_border_solve(D, E, Z)
+
+
+@njit(cache=True)
+def _point_solve_columns(D, Z):
+    for j in range(D.shape[0]):
+        _forward(D[j], Z[j])
+        _backward(D[j], Z[j])
 
 
 @njit(cache=True)
@@ -337,6 +369,13 @@ class ArrowSystem:
     border: np.ndarray
     border_gradient: np.ndarray
     factored: bool = False
+    gradient_step: float = float("nan")  # g^T delta of the last solve
+    # set by a fused pass that factorised the chain as it formed it (lt_graph.graph.batched): the chain's
+    # blocks then hold L, M, Y, y already, and its share of the Schur complement is here
+    chain_factored: bool = False
+    chain_schur: np.ndarray | None = None
+    chain_rhs: np.ndarray | None = None
+    factored_lambda: float = 0.0
 
     @classmethod
     def zeros(cls, n_epochs: int, state_dim: int, n_points: int, point_dim: int, border_dim: int) -> "ArrowSystem":
@@ -350,7 +389,7 @@ class ArrowSystem:
         for a in (self.chain_diagonal, self.chain_next, self.chain_border, self.chain_gradient, self.point_diagonal,
                   self.point_border, self.point_gradient, self.border, self.border_gradient):
             a.fill(0.0)
-        self.factored = False
+        self.factored = self.chain_factored = False
 
     @property
     def border_dim(self) -> int:
@@ -360,31 +399,47 @@ class ArrowSystem:
         if self.factored:
             raise RuntimeError("the system is factorised already (its blocks were overwritten)")
         self.factored = True
-        r_chain, r_points = -self.chain_gradient, -self.point_gradient
-        bad = _factor_chain(self.chain_diagonal, self.chain_next, self.chain_border, r_chain, lam) \
-            if len(self.chain_diagonal) else -1
-        if bad >= 0:
-            raise NotPositiveDefinite(f"epoch {bad}: pivot not positive")
+        r_points = np.negative(self.point_gradient, out=self.point_gradient)  # in place: no O(N) temporaries
+        if self.chain_factored:
+            if lam != self.factored_lambda:
+                raise ValueError("the chain was factorised with another lambda")
+            r_chain = self.chain_gradient
+        else:
+            r_chain = np.negative(self.chain_gradient, out=self.chain_gradient)
+            bad = _factor_chain(self.chain_diagonal, self.chain_next, self.chain_border, r_chain, lam) \
+                if len(self.chain_diagonal) else -1
+            if bad >= 0:
+                raise NotPositiveDefinite(f"epoch {bad}: pivot not positive")
         bad = _factor_points(self.point_diagonal, self.point_border, r_points, lam) if len(self.point_diagonal) else -1
         if bad >= 0:
             raise NotPositiveDefinite(f"point {bad}: pivot not positive")
         schur = self.border + lam * np.eye(self.border_dim)
         rhs = -self.border_gradient.copy()
         if self.border_dim:
-            _schur(self.chain_border, r_chain, schur, rhs)
+            if self.chain_factored:
+                schur -= self.chain_schur
+                rhs -= self.chain_rhs
+            else:
+                _schur(self.chain_border, r_chain, schur, rhs)
             _schur(self.point_border, r_points, schur, rhs)
         return r_chain, r_points, 0.5 * (schur + schur.T), rhs
 
-    def solve(self, lam: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(H + lam I) delta = -g``: ``(delta_chain (N, s), delta_points (P, p), delta_border (b,))``."""
+    def solve(self, lam: float = 0.0, in_place: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(H + lam I) delta = -g``: ``(delta_chain (N, s), delta_points (P, p), delta_border (b,))``.
+
+        ``in_place``: the steps are written over the gradient blocks (views into the system, valid until it is
+        refilled): a solve allocates nothing of the chain's size.  ``gradient_step`` is then ``g^T delta``."""
+        border_gradient = self.border_gradient.copy()
         r_chain, r_points, schur, rhs = self._eliminate(lam)
         border_delta = _border_solve(schur, rhs)
-        chain = np.empty_like(r_chain)
-        points = np.empty_like(r_points)
+        chain = r_chain if in_place else np.empty_like(r_chain)
+        points = r_points if in_place else np.empty_like(r_points)
+        total = float(border_gradient @ border_delta)
         if len(chain):
-            _back_chain(self.chain_diagonal, self.chain_next, self.chain_border, r_chain, border_delta, chain)
+            total -= _back_chain(self.chain_diagonal, self.chain_next, self.chain_border, r_chain, border_delta, chain)
         if len(points):
-            _back_points(self.point_diagonal, self.point_border, r_points, border_delta, points)
+            total -= _back_points(self.point_diagonal, self.point_border, r_points, border_delta, points)
+        self.gradient_step = total
         return chain, points, border_delta
 
     def marginals(self, state_index) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

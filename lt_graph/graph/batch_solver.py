@@ -7,8 +7,9 @@ variable, a step accepted when the linearised decrease exceeds eps times the old
 the model fidelity exceeds ``min_model_fidelity``, the same lambda updates and stopping rules.  Only
 the evaluation (batched) and the solve (arrowhead elimination, linear in the epochs) differ; the
 linearised decrease is ``-g^T delta - 1/2 delta^T H delta = -1/2 g^T delta + 1/2 lambda |delta|^2``
-(from ``(H + lambda I) delta = -g``), so ``H`` is not kept once factorised: a rejected step
-re-linearises at the same point (the same numbers) and factorises again with the larger lambda.
+(from ``(H + lambda I) delta = -g``), so ``H`` is never kept: each trial linearises and factorises in one
+pass (:meth:`~lt_graph.graph.batched.BatchProblem.linearize_factored`); a rejected step repeats that pass at
+the same point with the larger lambda.
 """
 
 from __future__ import annotations
@@ -31,10 +32,6 @@ def _dot(a: tuple, b: tuple) -> float:
     return float(sum(np.vdot(x, y) for x, y in zip(a, b)))
 
 
-def _gradient(system) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    return system.chain_gradient.copy(), system.point_gradient.copy(), system.border_gradient.copy()
-
-
 def optimize_batched(problem: BatchProblem, initial: BatchValues, params: SolverParams | None = None,
                      progress=None) -> SolverResult:
     """Minimise ``problem.error`` from ``initial`` (not modified); the result's ``values`` is a ``BatchValues``.
@@ -46,6 +43,7 @@ def optimize_batched(problem: BatchProblem, initial: BatchValues, params: Solver
         raise ValueError(f"method must be 'lm' or 'gn', got {p.method!r}")
     start = time.perf_counter()
     values = initial.copy()
+    trial = initial.copy()  # the two buffers of the loop: no array of the log's size allocated per step
     error = problem.error(values)
     result = SolverResult(values, error, error, 0, 0, p.lambda_initial, False, "", [])
     if error <= p.error_tol:
@@ -61,32 +59,30 @@ def optimize_batched(problem: BatchProblem, initial: BatchValues, params: Solver
     while True:
         current = error
         if p.method == "gn":
-            system, _ = problem.linearize(values, reuse=True)
             try:
-                delta = system.solve(0.0)
+                system, _ = problem.linearize_factored(values, 0.0)
+                delta = system.solve(0.0, in_place=True)
             except NotPositiveDefinite as exc:
                 raise RuntimeError("Gauss-Newton: indeterminate linear system (under-constrained variables?)") from exc
-            values = problem.retract(values, delta)
+            trial = problem.retract(values, delta, out=trial)
+            values, trial = trial, values
             error = problem.error(values)
             iterations += 1
             inner += 1
         else:
-            system = None
             while True:  # tryLambda until it returns true
-                if system is None:
-                    system, old_linear = problem.linearize(values, reuse=True)
-                gradient = _gradient(system)
-                try:
-                    delta = system.solve(lam)
+                try:  # linearised and factorised in one pass with this lambda (a rejected step repeats it)
+                    system, old_linear = problem.linearize_factored(values, lam)
+                    delta = system.solve(lam, in_place=True)
+                    gradient_step = system.gradient_step
                 except NotPositiveDefinite:
                     delta = None
-                system = None  # factorised: a further lambda needs the blocks again
                 success = stop_search = False
                 new_values = None
                 if delta is not None:
-                    lin_change = -0.5 * _dot(gradient, delta) + 0.5 * lam * _dot(delta, delta)
+                    lin_change = -0.5 * gradient_step + 0.5 * lam * _dot(delta, delta)
                     if lin_change >= 0.0:
-                        new_values = problem.retract(values, delta)
+                        new_values = trial = problem.retract(values, delta, out=trial)
                         new_error = problem.error(new_values)
                         cost_change = error - new_error
                         if lin_change > _EPS * old_linear:
@@ -95,7 +91,8 @@ def optimize_batched(problem: BatchProblem, initial: BatchValues, params: Solver
                         if abs(cost_change) < p.relative_error_tol * error:
                             stop_search = True
                 if success:
-                    values, error = new_values, new_error
+                    values, trial = new_values, values
+                    error = new_error
                     if p.use_fixed_lambda_factor:
                         lam = lam / factor
                     else:

@@ -41,7 +41,7 @@ from ..errors import InputError
 from ..models.instruments import Cartesian, Spherical
 from ..types import Log, Scene
 from . import keys as K
-from .arrow import ArrowSystem
+from .arrow import ArrowSystem, NotPositiveDefinite, _cholesky, _forward, _forward_vector
 from .build import (MotionSettings, STATE_MODEL, first_state_sigmas, epochs_of, plane_factor, reading_factor,
                     row_covariances, scene_unknowns)
 
@@ -142,15 +142,19 @@ def _reading_row(kind, is_state, x, c, present, rot, trans, latency, offset, e, 
 @njit(cache=True)
 def _evaluate_readings(kind, is_state, target, local, c, present, whiten, rot, trans, latency, offset,
                        e_out, w_out, jt_out, jb_out):
-    """Every row's residual, whitened residual and Jacobians (for tests and the residual report)."""
+    """Every row's residual, whitened residual and Jacobians (for tests and the residual report); with
+    ``jt_out`` and ``jb_out`` of one row only, the Jacobians are scratch (residuals alone, no O(n) arrays)."""
     n = target.shape[0]
     hq = np.empty(3)
     jq = np.empty((3, 3))
+    keep = jt_out.shape[0] == n
     for i in range(n):
+        j = i if keep else 0
         _reading_row(kind, is_state, local[target[i]], c[i], present[i], rot, trans, latency, offset,
-                     e_out[i], jt_out[i], jb_out[i], hq, jq)
+                     e_out[i], jt_out[j], jb_out[j], hq, jq)
         w = whiten[i if whiten.shape[0] > 1 else 0]
-        w_out[i] = w @ e_out[i]
+        for a in range(3):
+            w_out[i, a] = w[a, 0] * e_out[i, 0] + w[a, 1] * e_out[i, 1] + w[a, 2] * e_out[i, 2]
 
 
 @njit(cache=True)
@@ -322,6 +326,259 @@ def _accumulate_motion(states, klass, is_ct, rows_k, rows_next, info_kk, info_nn
     return error
 
 
+@njit(cache=True)
+def _evaluate_motion(states, klass, is_ct, rows_k, rows_next, steps, pos, vel, acc, w, r_out, jk_out, jn_out):
+    """Every interval's whitened residual and Jacobians on ``x_k`` and ``x_{k+1}`` (for tests and reports)."""
+    n = klass.shape[0]
+    dim = states.shape[1]
+    f = np.empty(dim)
+    jac = np.empty((dim, dim))
+    for k in range(n):
+        c = klass[k]
+        x0, x1 = states[k], states[k + 1]
+        wn = rows_next[c]
+        if is_ct[c]:
+            ct_propagate_into(x0, steps[c], pos, vel, acc, w, f)
+            ct_jacobian_into(x0, steps[c], pos, vel, acc, w, jac)
+            r_out[k] = wn @ (x1 - f)
+            jk_out[k] = -(wn @ jac)
+        else:
+            r_out[k] = rows_k[c] @ x0 + wn @ x1
+            jk_out[k] = rows_k[c]
+        jn_out[k] = wn
+
+
+@njit(cache=True)
+def _linearize_factor_chain(states, klass, is_ct, rows_k, rows_next, info_kk, info_nn, info_kn, steps, pos, vel,
+                            acc, w, row_start, r_group, r_target, r_ideal, r_present, r_whiten, whiten_table, g_kind,
+                            g_rot, g_trans, g_latency, g_offset, g_cols, robust, robust_k, has_extra, lam,
+                            D, E, B, g, C, gb, schur, schur_rhs):
+    """One pass over the epochs: each epoch's blocks of ``H`` and ``g`` (its readings, the motion intervals
+    around it, the GTSAM-evaluated extras already in ``D[k]`` where ``has_extra[k]``) and at once its step of
+    the block Cholesky of :func:`lt_graph.graph.arrow._factor_chain` with ``lam`` on the diagonal: ``D[k] <- L_k``,
+    ``E[k] <- M_k``, ``B[k] <- Y_k``, ``g[k] <- y_k = (L^-1 (-g))_k``; ``schur += sum Y_k^T Y_k``,
+    ``schur_rhs += sum Y_k^T y_k``; the readings' border blocks into ``C``, ``gb``.  Each block is written once
+    (no separate Hessian in memory: the pass is bound by memory traffic).  Returns (error, linearised error at
+    zero, first failed epoch or -1); the same numbers as :meth:`BatchProblem.linearize` then
+    :meth:`ArrowSystem.solve` (test)."""
+    n, dim = states.shape
+    nb = B.shape[2]
+    dk = np.empty((dim, dim))
+    ek = np.empty((dim, dim))
+    bk = np.empty((dim, nb))
+    gk = np.empty(dim)
+    carry_d = np.zeros((dim, dim))
+    carry_g = np.zeros(dim)
+    f = np.empty(dim)
+    jac = np.empty((dim, dim))
+    r = np.empty(dim)
+    diff = np.empty(dim)
+    lf = np.empty((dim, dim))
+    u = np.empty(dim)
+    nz_row = np.empty(dim * dim, np.int64)
+    nz_col = np.empty(dim * dim, np.int64)
+    nz_val = np.empty(dim * dim)
+    hq = np.empty(3)
+    jq = np.empty((3, 3))
+    e = np.empty(3)
+    jt = np.empty((3, dim))
+    jb = np.empty((3, 8))
+    we = np.empty(3)
+    wt = np.empty((3, dim))
+    wb = np.empty((3, 8))
+    used = np.empty(8, np.int64)
+    error = 0.0
+    linear = 0.0
+    for k in range(n):
+        # ---- this epoch's blocks: the extras, the interval before, the readings, the interval after
+        if has_extra[k]:
+            dk[:, :] = D[k]
+            bk[:, :] = B[k]
+            gk[:] = g[k]
+            if k < n - 1:
+                ek[:, :] = E[k]
+            else:
+                ek[:, :] = 0.0
+        else:
+            dk[:, :] = 0.0
+            bk[:, :] = 0.0
+            gk[:] = 0.0
+            ek[:, :] = 0.0
+        for i in range(dim):
+            for j in range(dim):
+                dk[i, j] += carry_d[i, j]
+            gk[i] += carry_g[i]
+        for q in range(row_start[k], row_start[k + 1]):
+            grp = r_group[q]
+            cols = g_cols[grp]
+            n_used = 0
+            for s in range(8):
+                if cols[s] >= 0:
+                    used[n_used] = s
+                    n_used += 1
+            _reading_row(g_kind[grp], True, states[k], r_ideal[q], r_present[q], g_rot[grp], g_trans[grp],
+                         g_latency[grp], g_offset[grp], e, jt, jb, hq, jq)
+            wm = whiten_table[r_whiten[q]]
+            for a in range(3):
+                we[a] = wm[a, 0] * e[0] + wm[a, 1] * e[1] + wm[a, 2] * e[2]
+            norm = math.sqrt(we[0] * we[0] + we[1] * we[1] + we[2] * we[2])
+            loss, weight = _robust(robust, robust_k, norm)
+            error += loss
+            linear += 0.5 * weight * norm * norm
+            for a in range(3):
+                for b in range(dim):
+                    wt[a, b] = wm[a, 0] * jt[0, b] + wm[a, 1] * jt[1, b] + wm[a, 2] * jt[2, b]
+                for b in range(8):
+                    wb[a, b] = wm[a, 0] * jb[0, b] + wm[a, 1] * jb[1, b] + wm[a, 2] * jb[2, b]
+            for a in range(dim):
+                for b in range(a + 1):
+                    t = 0.0
+                    for l in range(3):
+                        t += wt[l, a] * wt[l, b]
+                    dk[a, b] += weight * t
+                    if b != a:
+                        dk[b, a] += weight * t
+                t = 0.0
+                for l in range(3):
+                    t += wt[l, a] * we[l]
+                gk[a] += weight * t
+                for uu in range(n_used):
+                    col = used[uu]
+                    t = 0.0
+                    for l in range(3):
+                        t += wt[l, a] * wb[l, col]
+                    bk[a, cols[col]] += weight * t
+            for uu in range(n_used):
+                ca = used[uu]
+                t = 0.0
+                for l in range(3):
+                    t += wb[l, ca] * we[l]
+                gb[cols[ca]] += weight * t
+                for vv in range(n_used):
+                    cb = used[vv]
+                    t = 0.0
+                    for l in range(3):
+                        t += wb[l, ca] * wb[l, cb]
+                    C[cols[ca], cols[cb]] += weight * t
+        if k < n - 1:
+            c = klass[k]
+            x0, x1 = states[k], states[k + 1]
+            wn = rows_next[c]
+            nn = info_nn[c]
+            if is_ct[c]:
+                ct_propagate_into(x0, steps[c], pos, vel, acc, w, f)
+                for i in range(dim):
+                    diff[i] = x1[i] - f[i]
+                for i in range(dim):
+                    t = 0.0
+                    for l in range(i, dim):
+                        t += wn[i, l] * diff[l]
+                    r[i] = t
+                ct_jacobian_into(x0, steps[c], pos, vel, acc, w, jac)
+                nz = 0
+                for l in range(dim):
+                    for j in range(dim):
+                        if jac[l, j] != 0.0:
+                            nz_row[nz] = l
+                            nz_col[nz] = j
+                            nz_val[nz] = jac[l, j]
+                            nz += 1
+                for i in range(dim):
+                    for j in range(dim):
+                        lf[i, j] = 0.0
+                for q in range(nz):
+                    l, j, v = nz_row[q], nz_col[q], nz_val[q]
+                    for i in range(dim):
+                        lf[i, j] += nn[i, l] * v
+                for q in range(nz):
+                    l, i, v = nz_row[q], nz_col[q], nz_val[q]
+                    for j in range(dim):
+                        dk[i, j] += v * lf[l, j]
+                for i in range(dim):
+                    for j in range(dim):
+                        ek[i, j] -= lf[j, i]
+                for i in range(dim):
+                    t = 0.0
+                    for l in range(i + 1):
+                        t += wn[l, i] * r[l]
+                    u[i] = t
+                for q in range(nz):
+                    gk[nz_col[q]] -= nz_val[q] * u[nz_row[q]]
+                for i in range(dim):
+                    carry_g[i] = u[i]
+            else:
+                wk = rows_k[c]
+                for i in range(dim):
+                    t = 0.0
+                    for l in range(dim):
+                        t += wk[i, l] * x0[l] + wn[i, l] * x1[l]
+                    r[i] = t
+                kk, kn = info_kk[c], info_kn[c]
+                for i in range(dim):
+                    for j in range(dim):
+                        dk[i, j] += kk[i, j]
+                        ek[i, j] += kn[i, j]
+                    t = 0.0
+                    for l in range(dim):
+                        t += wk[l, i] * r[l]
+                    gk[i] += t
+                for i in range(dim):
+                    t = 0.0
+                    for l in range(dim):
+                        t += wn[l, i] * r[l]
+                    carry_g[i] = t
+            for i in range(dim):
+                error += 0.5 * r[i] * r[i]
+                linear += 0.5 * r[i] * r[i]
+                for j in range(dim):
+                    carry_d[i, j] = nn[i, j]
+        # ---- its step of the block Cholesky
+        for i in range(dim):
+            dk[i, i] += lam
+            gk[i] = -gk[i]
+        if k > 0:
+            m = E[k - 1]
+            bp, rp = B[k - 1], g[k - 1]
+            for i in range(dim):
+                for j in range(i + 1):
+                    t = 0.0
+                    for l in range(dim):
+                        t += m[i, l] * m[j, l]
+                    dk[i, j] -= t
+                for cc in range(nb):
+                    t = 0.0
+                    for l in range(dim):
+                        t += m[i, l] * bp[l, cc]
+                    bk[i, cc] -= t
+                t = 0.0
+                for l in range(dim):
+                    t += m[i, l] * rp[l]
+                gk[i] -= t
+        if not _cholesky(dk):
+            return error, linear, k
+        _forward(dk, bk)
+        _forward_vector(dk, gk)
+        D[k] = dk
+        B[k] = bk
+        g[k] = gk
+        if k < n - 1:
+            _forward(dk, ek)
+            E[k] = ek.T
+        for a in range(nb):
+            t = 0.0
+            for l in range(dim):
+                t += bk[l, a] * gk[l]
+            schur_rhs[a] += t
+            for b in range(a + 1):
+                t = 0.0
+                for l in range(dim):
+                    t += bk[l, a] * bk[l, b]
+                schur[a, b] += t
+                if b != a:
+                    schur[b, a] += t
+    return error, linear, -1
+
+
 # ----------------------------------------------------------------------------------------- problem data
 
 @dataclass
@@ -487,6 +744,37 @@ class BatchProblem:
                     setup.offset_key if kind == SPHERICAL else None, float(setup.range_offset_m)))
         self._other_rows = np.sort(np.concatenate(other_rows)) if other_rows else np.zeros(0, np.int64)
         self._build_other(readings, covariances, angles)
+        self._chain_rows()
+
+    def _chain_rows(self) -> None:
+        """The state groups' rows in one epoch-sorted table for the fused pass (:func:`_linearize_factor_chain`)."""
+        state_groups = [g for g in self.groups if g.is_state]
+        n = len(self.epoch_keys)
+        if not state_groups:
+            self._chain = None
+            return
+        group_of = np.concatenate([np.full(len(g.rows), i, np.int64) for i, g in enumerate(state_groups)])
+        target = np.concatenate([g.target for g in state_groups])
+        order = np.argsort(target, kind="stable")
+        tables, index, base = [], [], 0
+        for g in state_groups:
+            tables.append(g.whiten)
+            index.append(base + (np.arange(len(g.rows)) if len(g.whiten) > 1 else np.zeros(len(g.rows), np.int64)))
+            base += len(g.whiten)
+        self._chain = dict(
+            groups=state_groups,
+            row_start=np.searchsorted(target[order], np.arange(n + 1)).astype(np.int64),
+            group=np.ascontiguousarray(group_of[order]), target=np.ascontiguousarray(target[order]),
+            ideal=np.ascontiguousarray(np.concatenate([g.ideal for g in state_groups])[order]),
+            present=np.ascontiguousarray(np.concatenate([g.present for g in state_groups])[order]),
+            whiten_index=np.ascontiguousarray(np.concatenate(index)[order]),
+            whiten_table=np.ascontiguousarray(np.concatenate(tables)),
+            kind=np.array([g.kind for g in state_groups], np.int64),
+            cols=np.array([self._columns(g) for g in state_groups], np.int64).reshape(-1, _BORDER_SLOTS))
+        extra = np.zeros(n, bool)
+        extra[list(self._other_epochs)] = True
+        self._chain["has_extra"] = extra
+        self._extra_epochs = np.flatnonzero(extra)
 
     def _build_other(self, readings, covariances, angles) -> None:
         """The factors evaluated by GTSAM: scene priors, the first state's prior, planes, unbatched readings."""
@@ -604,18 +892,31 @@ class BatchProblem:
     def _local(self, group: ReadingGroup, values: BatchValues) -> np.ndarray:
         return values.states if group.is_state else values.points
 
-    def evaluate(self, group: ReadingGroup, values: BatchValues) -> dict[str, np.ndarray]:
+    def evaluate(self, group: ReadingGroup, values: BatchValues, jacobians: bool = True) -> dict[str, np.ndarray]:
         """A group's rows: ``error`` (n, 3) unwhitened (absent 0), ``whitened`` (n, 3), ``target_jacobian``
-        (n, 3, dim), ``border_jacobian`` (n, 3, 8: pose, latency, offset)."""
+        (n, 3, dim), ``border_jacobian`` (n, 3, 8: pose, latency, offset); without ``jacobians`` the residuals."""
         n = len(group.rows)
         local = self._local(group, values)
         rot, trans = self._pose(group, values.border)
         latency, offset = self._scalars(group, values.border)
+        rows = n if jacobians else 1
         out = {"error": np.empty((n, 3)), "whitened": np.empty((n, 3)),
-               "target_jacobian": np.empty((n, 3, local.shape[1])), "border_jacobian": np.empty((n, 3, 8))}
+               "target_jacobian": np.empty((rows, 3, local.shape[1])), "border_jacobian": np.empty((rows, 3, 8))}
         _evaluate_readings(group.kind, group.is_state, group.target, local, group.ideal, group.present, group.whiten,
                            rot, trans, latency, offset, out["error"], out["whitened"], out["target_jacobian"],
                            out["border_jacobian"])
+        return out
+
+    def evaluate_motion(self, values: BatchValues) -> dict:
+        """Every interval's ``whitened`` residual (n, 10), ``jacobian_k`` and ``jacobian_next`` (n, 10, 10), whitened,
+        and its ``mode`` (switch marked)."""
+        n = max(len(self.epoch_keys) - 1, 0)
+        klass, is_ct, rows_k, rows_next, _, _, _, steps = self._motion if n else (None,) * 8
+        out = {"whitened": np.empty((n, DIMENSION)), "jacobian_k": np.empty((n, DIMENSION, DIMENSION)),
+               "jacobian_next": np.empty((n, DIMENSION, DIMENSION)), "mode": modes_with_switches(self.interval_modes)}
+        if n:
+            _evaluate_motion(values.states, klass, is_ct, rows_k, rows_next, steps, *_CT_INDEX, out["whitened"],
+                             out["jacobian_k"], out["jacobian_next"])
         return out
 
     def _other_values(self, values: BatchValues) -> gtsam.Values:
@@ -646,6 +947,77 @@ class BatchProblem:
                 self._workspace = system
         _, linear = self._run(values, system, measurement_only)
         return system, linear
+
+    def linearize_factored(self, values: BatchValues, lam: float) -> tuple[ArrowSystem, float]:
+        """:meth:`linearize` then the chain's factorisation with ``lam``, fused into one pass over the epochs
+        (:func:`_linearize_factor_chain`), into the workspace; ``(system, linearised error at zero)`` ready for
+        :meth:`ArrowSystem.solve` with the same ``lam``.  Raises :class:`NotPositiveDefinite`."""
+        n = len(self.epoch_keys)
+        if self._workspace is None:
+            self._workspace = ArrowSystem.zeros(n, DIMENSION, len(self.point_index), 3, self.border_dim)
+        system = self._workspace
+        for a in (system.point_diagonal, system.point_border, system.point_gradient, system.border,
+                  system.border_gradient):
+            a.fill(0.0)
+        system.factored = False
+        system.chain_factored = False
+        chain_done = self._chain is not None and n > 0
+        if chain_done:
+            for k in self._extra_epochs.tolist():
+                system.chain_diagonal[k] = 0.0
+                system.chain_border[k] = 0.0
+                system.chain_gradient[k] = 0.0
+                if k < n - 1:
+                    system.chain_next[k] = 0.0
+        else:
+            for a in (system.chain_diagonal, system.chain_next, system.chain_border, system.chain_gradient):
+                a.fill(0.0)
+        error = linear = 0.0
+        if self.other.size():
+            gvalues = self._other_values(values)
+            error += self.other.error(gvalues)
+            linear += self._scatter_other(gvalues, system)
+        for group in self.groups:
+            if group.is_state and chain_done:
+                continue
+            rot, trans = self._pose(group, values.border)
+            latency, offset = self._scalars(group, values.border)
+            if group.is_state:
+                D, B, g = system.chain_diagonal, system.chain_border, system.chain_gradient
+            else:
+                D, B, g = system.point_diagonal, system.point_border, system.point_gradient
+            e, lin = _accumulate_readings(group.kind, group.is_state, group.target, self._local(group, values),
+                                          group.ideal, group.present, group.whiten, rot, trans, latency, offset,
+                                          self._columns(group), self.robust_code, self.robust_k, True,
+                                          D, B, g, system.border, system.border_gradient)
+            error += e
+            linear += lin
+        if not chain_done:
+            if n > 1:
+                motion_error = _accumulate_motion(values.states, *self._motion, *_CT_INDEX, True,
+                                                  system.chain_diagonal, system.chain_next, system.chain_gradient)
+                error += motion_error
+                linear += motion_error
+            return system, linear
+        c = self._chain
+        groups = c["groups"]
+        poses = [self._pose(grp, values.border) for grp in groups]
+        scalars = [self._scalars(grp, values.border) for grp in groups]
+        motion = self._motion if n > 1 else _NO_MOTION
+        system.chain_schur = np.zeros((self.border_dim, self.border_dim))
+        system.chain_rhs = np.zeros(self.border_dim)
+        e, lin, bad = _linearize_factor_chain(
+            values.states, *motion, *_CT_INDEX, c["row_start"], c["group"], c["target"], c["ideal"], c["present"],
+            c["whiten_index"], c["whiten_table"], c["kind"], np.array([p[0] for p in poses]).reshape(-1, 3, 3),
+            np.array([p[1] for p in poses]).reshape(-1, 3), np.array([v[0] for v in scalars], float),
+            np.array([v[1] for v in scalars], float), c["cols"], self.robust_code, self.robust_k, c["has_extra"],
+            float(lam), system.chain_diagonal, system.chain_next, system.chain_border, system.chain_gradient,
+            system.border, system.border_gradient, system.chain_schur, system.chain_rhs)
+        system.chain_factored = True
+        system.factored_lambda = float(lam)
+        if bad >= 0:
+            raise NotPositiveDefinite(f"epoch {bad}: pivot not positive")
+        return system, linear + lin
 
     def _run(self, values: BatchValues, system: ArrowSystem | None, measurement_only: bool = False
              ) -> tuple[float, float]:
@@ -729,22 +1101,30 @@ class BatchProblem:
                         raise ValueError("a factor couples variables outside the arrow structure")
         return total
 
-    def retract(self, values: BatchValues, delta: tuple[np.ndarray, np.ndarray, np.ndarray]) -> BatchValues:
+    def retract(self, values: BatchValues, delta: tuple[np.ndarray, np.ndarray, np.ndarray],
+                out: BatchValues | None = None) -> BatchValues:
+        """``values`` moved by ``delta`` (chain, points, border): into ``out``'s arrays when given (the solver's
+        second buffer), else new ones."""
         chain, points, border = delta
         vector = gtsam.VectorValues()
         for key, dim in zip(self.border_keys, self.border_dims):
             start = self.border_offsets[key]
             vector.insert(key, border[start:start + dim])
-        return BatchValues(values.states + chain if len(chain) else values.states.copy(),
-                           values.points + points if len(points) else values.points.copy(),
-                           values.border.retract(vector) if self.border_keys else gtsam.Values(values.border))
+        moved = values.border.retract(vector) if self.border_keys else gtsam.Values(values.border)
+        if out is None:
+            return BatchValues(values.states + chain if len(chain) else values.states.copy(),
+                               values.points + points if len(points) else values.points.copy(), moved)
+        np.add(values.states, chain, out=out.states) if len(chain) else np.copyto(out.states, values.states)
+        np.add(values.points, points, out=out.points) if len(points) else np.copyto(out.points, values.points)
+        out.border = moved
+        return out
 
     def whitened_residuals(self, values: BatchValues) -> np.ndarray:
         """(n_rows, 3) as :func:`lt_graph.graph.smoother.whitened_residuals`: NaN for absent components, robust
         weights not applied; a gimbal-mirror reading's 3-D point residual as it is."""
         out = np.full((len(self.log), 3), np.nan)
         for group in self.groups:
-            whitened = self.evaluate(group, values)["whitened"]
+            whitened = self.evaluate(group, values, jacobians=False)["whitened"]
             out[group.rows] = np.where(group.present > 0, whitened, np.nan)
         if self.other_reading_index:
             gvalues = self._other_values(values)
@@ -770,6 +1150,7 @@ class BatchProblem:
 
 
 _EMPTY = ArrowSystem.zeros(0, DIMENSION, 0, 3, 0)
+_NO_MOTION = (np.zeros(0, np.int64), np.zeros(0, bool), *(np.zeros((0, DIMENSION, DIMENSION)),) * 5, np.zeros(0))
 
 
 def evaluate_readings(problem: BatchProblem, values: BatchValues) -> list[tuple[ReadingGroup, dict]]:

@@ -28,7 +28,8 @@ from factors.switching import DIMENSION
 from lt_graph.models.motion import ct_jacobian_into
 
 from ..types import Scene
-from .arrow import _chain_border_solve, _factor_chain, _factor_points, _point_border_solve
+from .arrow import (_chain_border_solve, _chain_solve_columns, _factor_chain, _factor_points, _point_border_solve,
+                    _point_solve_columns)
 from .batched import _CT_INDEX, BatchProblem, BatchValues, _reading_row, _robust
 from .build import ModelGraph
 from .model_observability import _named_maps, gauge_directions
@@ -75,6 +76,93 @@ def _reduced_reading_rows(kind, is_state, target, local, c, present, whiten, rot
         for a in range(3):
             for b in range(nb):
                 out[base + a, b] = root * (w[a, 0] * row[0, b] + w[a, 1] * row[1, b] + w[a, 2] * row[2, b])
+
+
+@njit(cache=True)
+def _normal_residual_readings(kind, is_state, target, local, c, present, whiten, rot, trans, latency, offset, cols,
+                              robust, robust_k, X, acc_out):
+    """``acc[target] += J_t^T (J_b - J_t X_target)`` over the readings (whitened, re-weighted rows): minus the
+    residual of the normal equations ``J_n^T J_n X = J_n^T J_p`` that ``X`` solves."""
+    dim = local.shape[1]
+    nb = X.shape[2]
+    hq = np.empty(3)
+    jq = np.empty((3, 3))
+    e = np.empty(3)
+    jt = np.empty((3, dim))
+    jb = np.empty((3, 8))
+    we = np.empty(3)
+    row = np.empty((3, nb))
+    wrow = np.empty((3, nb))
+    wt = np.empty((3, dim))
+    for i in range(target.shape[0]):
+        _reading_row(kind, is_state, local[target[i]], c[i], present[i], rot, trans, latency, offset, e, jt, jb,
+                     hq, jq)
+        w = whiten[i if whiten.shape[0] > 1 else 0]
+        for a in range(3):
+            we[a] = w[a, 0] * e[0] + w[a, 1] * e[1] + w[a, 2] * e[2]
+        norm = math.sqrt(we[0] * we[0] + we[1] * we[1] + we[2] * we[2])
+        _, weight = _robust(robust, robust_k, norm)
+        xk = X[target[i]]
+        for a in range(3):
+            for b in range(nb):
+                t = 0.0
+                for l in range(dim):
+                    t -= jt[a, l] * xk[l, b]
+                row[a, b] = t
+            for s in range(8):
+                if cols[s] >= 0:
+                    row[a, cols[s]] += jb[a, s]
+        for a in range(3):
+            for b in range(nb):
+                wrow[a, b] = w[a, 0] * row[0, b] + w[a, 1] * row[1, b] + w[a, 2] * row[2, b]
+            for b in range(dim):
+                wt[a, b] = w[a, 0] * jt[0, b] + w[a, 1] * jt[1, b] + w[a, 2] * jt[2, b]
+        out = acc_out[target[i]]
+        for l in range(dim):
+            for b in range(nb):
+                t = 0.0
+                for a in range(3):
+                    t += wt[a, l] * wrow[a, b]
+                out[l, b] += weight * t
+
+
+@njit(cache=True)
+def _normal_residual_motion(states, klass, is_ct, rows_k, rows_next, steps, pos, vel, acc, w, X, acc_out):
+    """The motion rows' share of :func:`_normal_residual_readings` (they have no border columns)."""
+    dim = states.shape[1]
+    nb = X.shape[2]
+    jac = np.empty((dim, dim))
+    jk = np.empty((dim, dim))
+    red = np.empty((dim, nb))
+    for k in range(klass.shape[0]):
+        c = klass[k]
+        wn = rows_next[c]
+        if is_ct[c]:
+            ct_jacobian_into(states[k], steps[c], pos, vel, acc, w, jac)
+            for i in range(dim):
+                for j in range(dim):
+                    t = 0.0
+                    for l in range(dim):
+                        t -= wn[i, l] * jac[l, j]
+                    jk[i, j] = t
+        else:
+            jk[:, :] = rows_k[c]
+        xk, xn = X[k], X[k + 1]
+        for i in range(dim):
+            for b in range(nb):
+                t = 0.0
+                for l in range(dim):
+                    t += jk[i, l] * xk[l, b] + wn[i, l] * xn[l, b]
+                red[i, b] = -t
+        for l in range(dim):
+            for b in range(nb):
+                t0 = 0.0
+                t1 = 0.0
+                for i in range(dim):
+                    t0 += jk[i, l] * red[i, b]
+                    t1 += wn[i, l] * red[i, b]
+                acc_out[k, l, b] += t0
+                acc_out[k + 1, l, b] += t1
 
 
 @njit(cache=True)
@@ -147,8 +235,8 @@ def observability_batched(problem: BatchProblem, values: BatchValues, scene: Sce
     notes: list[str] = []
     chain_norms = np.sqrt(np.abs(np.einsum("nii->ni", system.chain_diagonal)))
     point_norms = np.sqrt(np.abs(np.einsum("nii->ni", system.point_diagonal)))
-    zero_chain = chain_norms <= ZERO_RELATIVE * top
-    zero_points = point_norms <= ZERO_RELATIVE * top
+    zero_chain = chain_norms == 0.0  # touched by nothing (a weak column is information: see analyse)
+    zero_points = point_norms == 0.0
     if zero_chain.any() or zero_points.any():
         notes.append(f"{int(zero_chain.sum() + zero_points.sum())} state or point components are touched by no "
                      "measurement")
@@ -165,6 +253,7 @@ def observability_batched(problem: BatchProblem, values: BatchValues, scene: Sce
             target[:, idx, idx] = d * (1.0 + 1e-12) + 1e-12 * (d == 0)
         if not _eliminate_nuisance(system):
             raise ArithmeticError("observability: the nuisance block stays singular with a ridge")
+    _refine(problem, values, system)
     r_tangent = _reduced_r(problem, values, system)
     reduced = r_tangent @ (transform * scale[None, :])
     if reduced.shape[0] > reduced.shape[1]:
@@ -186,6 +275,50 @@ def _eliminate_nuisance(system) -> bool:
             return False
         _point_border_solve(system.point_diagonal, system.point_border)
     return True
+
+
+def _refine(problem: BatchProblem, values: BatchValues, system) -> None:
+    """One step of iterative refinement of ``X`` (semi-normal equations): the normal equations' residual from
+    the rows themselves, solved with the same factorisation.  A Cholesky of ``J_n^T J_n`` leaves ``X`` wrong by
+    ``eps cond(J_n)^2``; that error enters the reduced rows inside the nuisance's span and lifts the small
+    singular values (``s^2 + |J_n dX|^2``): one step brings it to ``eps cond``."""
+    nb = problem.border_dim
+    if not nb:
+        return
+    x_chain, x_points = system.chain_border, system.point_border
+    acc_chain, acc_points = np.zeros_like(x_chain), np.zeros_like(x_points)
+    for group in problem.groups:
+        rot, trans = problem._pose(group, values.border)
+        latency, offset = problem._scalars(group, values.border)
+        _normal_residual_readings(group.kind, group.is_state, group.target, problem._local(group, values),
+                                  group.ideal, group.present, group.whiten, rot, trans, latency, offset,
+                                  problem._columns(group), problem.robust_code, problem.robust_k,
+                                  x_chain if group.is_state else x_points, acc_chain if group.is_state else acc_points)
+    if len(problem.epoch_keys) > 1:
+        klass, is_ct, rows_k, rows_next, _, _, _, steps = problem._motion
+        _normal_residual_motion(values.states, klass, is_ct, rows_k, rows_next, steps, *_CT_INDEX, x_chain, acc_chain)
+    if problem.other.size() > problem.n_prior_factors:
+        gvalues = problem._other_values(values)
+        for _, blocks in problem.other_linear_blocks(gvalues, problem.n_prior_factors):
+            row = np.zeros((blocks[0][1].shape[0], nb))
+            for (role, index), a in blocks:
+                if role == "b":
+                    row[:, index:index + a.shape[1]] += a
+                elif role == "e":
+                    row -= a @ x_chain[index]
+                else:
+                    row -= a @ x_points[index]
+            for (role, index), a in blocks:
+                if role == "e":
+                    acc_chain[index] += a.T @ row
+                elif role == "p":
+                    acc_points[index] += a.T @ row
+    if len(x_chain):
+        _chain_solve_columns(system.chain_diagonal, system.chain_next, acc_chain)
+        x_chain += acc_chain
+    if len(x_points):
+        _point_solve_columns(system.point_diagonal, acc_points)
+        x_points += acc_points
 
 
 def _reduced_r(problem: BatchProblem, values: BatchValues, system) -> np.ndarray:

@@ -141,8 +141,8 @@ def smooth_batched(log: Log, scene: Scene, options):
 
 def structured_marginals(problem: BatchProblem, values: BatchValues) -> StructuredMarginals | None:
     """The marginals by the arrowhead elimination at ``values``; None when a pivot is not positive."""
-    system, _ = problem.linearize(values, reuse=True)
     try:
+        system, _ = problem.linearize_factored(values, 0.0)
         chain, points, border = system.marginals(np.asarray([0, 3, 6]))
     except NotPositiveDefinite:
         return None

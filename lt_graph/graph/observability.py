@@ -124,9 +124,12 @@ def analyse(jacobian: sp.spmatrix, parameter_columns: np.ndarray, names: tuple[s
     if len(names) != len(parameter_columns):
         raise ValueError("one name per parameter column")
     norms = np.sqrt(np.asarray(a.multiply(a).sum(axis=0)).ravel())
-    # a column at rounding level (a pose's rotation that no range sees, 1e-10 against 1e6) is no column:
-    # scaled to unit norm it would look like data
-    norms = np.where(norms > ZERO_RELATIVE * (norms.max() if norms.size else 0.0), norms, 0.0)
+    # a parameter column at rounding level (a pose's rotation that no range sees, 1e-10 against 1e6) is no
+    # column: scaled to unit norm it would look like data.  A nuisance column is only scaled (the projection
+    # does not depend on its scale): a weakly determined state component (a turn rate tied by its idle prior,
+    # 1e-10 of a position column's norm) is information, and zeroing it would pin that component
+    limit = ZERO_RELATIVE * (norms.max() if norms.size else 0.0)
+    norms[parameter_columns] = np.where(norms[parameter_columns] > limit, norms[parameter_columns], 0.0)
     scale = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 0.0)
     a = a @ sp.diags(scale)
     a_p = a[:, parameter_columns].toarray()
@@ -150,6 +153,10 @@ def analyse(jacobian: sp.spmatrix, parameter_columns: np.ndarray, names: tuple[s
             ridge = 1e-12 * max(1.0, float(h_nn.diagonal().max()))
             factor = spla.splu((h_nn + ridge * sp.identity(h_nn.shape[0])).tocsc())
             solved = factor.solve(h_np)
+        # one step of iterative refinement (semi-normal equations: the residual from the rows, not from h_nn):
+        # the LU of h_nn = a_n^T a_n leaves `solved` wrong by eps cond(a_n)^2, and that error, inside the
+        # nuisance's span, lifts the small singular values of the reduced matrix (s^2 + |a_n d|^2)
+        solved = solved + factor.solve(np.asarray(a_n.T @ (a_p - a_n @ solved)))
         # the parameter columns with the nuisance's span projected out: its singular values are those of the
         # Schur complement's square root, without the squaring (eigenvalues of S carry ~1e-8 relative noise)
         reduced = a_p - a_n @ solved

@@ -27,7 +27,7 @@ from ..graph.stack import with_large_stack
 from ..io.inputs import check_points, check_sigmas, resolve_readings
 from ..types import Log, ParameterSet, PathEstimate, Scene
 from .model import ReplayModel
-from .run import ReplayOptions, _Run
+from .run import ReplayOptions, run_class
 from .stream import Survey, check_gimbal_angles, check_planes_across_blocks
 
 __all__ = ["Replay"]
@@ -113,7 +113,8 @@ class Replay:
         check_gimbal_angles(rows, self.scene)
         self._last_time = float(rows.time_s[-1])
         if self._run is None:
-            self._run = _Run(None, self.scene, _survey_of(rows, self.scene), self.lag_s, self.model, self._sink,
+            survey = _survey_of(rows, self.scene)
+            self._run = run_class(self.scene, survey, self.options)(None, self.scene, survey, self.lag_s, self.model, self._sink,
                              threading.Event(), self.options)
         with_large_stack(lambda: self._run.feed(rows))
         return self._sink.take()

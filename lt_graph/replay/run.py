@@ -109,6 +109,10 @@ class ReplayOptions:
     progress: bool = True
     progress_interval_s: float = 0.5
     parameters_json: bool = True  # write parameters.json (the unknowns at the end) when the log is done
+    #: "batched": the window on the batched engine (:mod:`.batched_window`) where it supports the log (no static
+    #: points, spherical or Cartesian trackers), else ISAM2; "isam2": the ISAM2 window (:mod:`.smoother`) always
+    engine: str = "batched"
+    max_iterations: int = 4  # the batched window's Gauss-Newton iterations per update (at most)
 
 
 @dataclass
@@ -154,9 +158,22 @@ def replay(log_path: str | os.PathLike, scene_path: str | os.PathLike, lag_s: fl
     out.mkdir(parents=True, exist_ok=True)
     writer = PathAppender(out / "path.csv", MODE_NAMES, options.fsync_interval_s)
     stop = threading.Event()
-    run = _Run(log_path, scene, surveyed, float(lag_s), model, writer, stop, options)
+    run = run_class(scene, surveyed, options)(log_path, scene, surveyed, float(lag_s), model, writer, stop, options)
     with _stop_on_signals(stop):
         return with_large_stack(run.run)
+
+
+def run_class(scene: Scene, surveyed: Survey, options: ReplayOptions) -> type:
+    """The loop for ``options.engine``: the batched window where it supports the log, else the ISAM2 window."""
+    if options.engine not in ("batched", "isam2"):
+        raise ValueError(f"engine must be 'batched' or 'isam2', got {options.engine!r}")
+    from .batched_window import supported
+
+    if options.engine == "batched" and surveyed.kinematic_rows and supported(scene, surveyed.static_rows):
+        from .batched_run import BatchedRun
+
+        return BatchedRun
+    return _Run
 
 
 @contextmanager
@@ -363,10 +380,31 @@ class _Run:
         (relinearising them matters: at the IMM's velocities the latency's Jacobian ``-J v`` (Ulrich eq. 31) is
         off, and a state kept at its IMM linearisation point leaves a visible bias in the path; figures:
         ``docs/history.md``)."""
-        moving = batch.kinematic
         relinearizable, self._relinearize_next = self._relinearize_next, []
+        numbers, times, inverse, states, modes = self._new_epochs(batch, lookahead)
+        if not len(numbers):
+            return numbers, inverse, relinearizable
+        previous = self._previous_time
+        self._check_conditioning(times, modes, previous)
+        for i, number in enumerate(numbers):
+            key = K.state(number)
+            values.insert(key, states[i])
+            if number == 0:
+                graph.add(self.model.first_state_prior(key, states[i]))
+            else:
+                graph.add(self.model.interval(modes[i], K.state(number - 1), key, float(times[i]) - previous))
+            previous = float(times[i])
+        self._previous_time = previous
+        self._relinearize_next = [K.state(n) for n in numbers]
+        return numbers, inverse, relinearizable
+
+    def _new_epochs(self, batch: Log, lookahead=()):
+        """The batch's new epochs (gap epochs included) entered in the window: their numbers, times, each kinematic
+        row's epoch (index into them), initial states and the factor modes of the intervals ending at them (the
+        front end's); the IMM modes are queued for the output.  ``_previous_time`` is left to the caller."""
+        moving = batch.kinematic
         if not moving.any():
-            return range(self.window.end, self.window.end), np.zeros(0, int), relinearizable
+            return range(self.window.end, self.window.end), np.zeros(0), np.zeros(0, int), np.zeros((0, 10)), []
         times, inverse = np.unique(batch.time_s[moving], return_inverse=True)
         observed = None
         gap = self.options.smoother.gap_epoch_s
@@ -379,20 +417,8 @@ class _Run:
                 times = filled
         numbers = self.window.enter(times)
         states, modes, raw = self.front.guesses(times, observed, lookahead)
-        previous = self._previous_time
-        self._check_conditioning(times, modes, previous)
-        for i, number in enumerate(numbers):
-            key = K.state(number)
-            values.insert(key, states[i])
-            if number == 0:
-                graph.add(self.model.first_state_prior(key, states[i]))
-            else:
-                graph.add(self.model.interval(modes[i], K.state(number - 1), key, float(times[i]) - previous))
-            previous = float(times[i])
-        self._previous_time = previous
         self._modes.extend(raw)
-        self._relinearize_next = [K.state(n) for n in numbers]
-        return numbers, inverse, relinearizable
+        return numbers, times, inverse, states, modes
 
     def _check_conditioning(self, times: np.ndarray, modes: list, previous: float | None) -> None:
         """Switch the smoother to QR before the first interval whose factor is too stiff for Cholesky."""
@@ -428,6 +454,13 @@ class _Run:
         smoother = self.smoother
         states = np.array([smoother.estimate(k) for k in keys])
         covariance = np.array([smoother.position_covariance(k) for k in keys])
+        if marginalize:
+            smoother.marginalize(count)
+        self._write(numbers, states, covariance)
+
+    def _write(self, numbers: range, states: np.ndarray, covariance: np.ndarray) -> None:
+        """The epochs ``numbers`` (the window's oldest) leave: their rows to the output."""
+        count = len(numbers)
         modes = np.zeros((count, len(MODE_NAMES)))
         for i in range(count):
             mode = self._modes[i] if self._modes[i] is not None else \
@@ -435,8 +468,6 @@ class _Run:
             modes[i, MODE_NAMES.index(mode)] = 1.0
         times = self.window.times(numbers.start, numbers.stop)
         self.writer.add_epochs(times, states[:, _POSITION], states[:, _VELOCITY], covariance, modes)
-        if marginalize:
-            smoother.marginalize(count)
         for _ in range(count):
             self._modes.popleft()
         self.window.leave(count)

@@ -1,0 +1,519 @@
+"""The fixed-lag window on the batched engine: the batch smoother's linear algebra over a sliding window.
+
+:mod:`.smoother` keeps the window in ISAM2 because, before :mod:`lt_graph.graph.batched` existed,
+relinearising the whole window at each update meant a Python callback per factor.  With the
+batched kernels one fused linearise-and-factorise pass over a window of ``N`` epochs costs about
+2.5 us per epoch (:func:`lt_graph.graph.batched._linearize_factor_chain`), so the window is simply
+solved again at every update:
+
+* **Window**: the epoch states (N, 10) with their readings as flat arrays (the rows of
+  :class:`~lt_graph.graph.batched.BatchProblem`: ideal reading, present components, whitening,
+  tracker group), the intervals' classes (one whitened table per distinct mode and step, as
+  ``BatchProblem.set_modes``), the instrument unknowns (the border) as a small ``gtsam.Values``
+  with their prior factors (linearised by GTSAM: a few), and the *marginal prior*: a dense
+  Gaussian on ``[oldest state, border]`` from the epochs that left.
+* **Update** (:meth:`BatchedWindow.update`): Gauss-Newton on the whole window (every state and
+  unknown relinearised at every iteration, warm-started: the new epochs from the IMM front end,
+  the others from the previous update), until the predicted decrease ``-g^T delta / 2`` is below
+  :data:`DECREASE_TOL` (or ``max_iterations``).  The system is the arrowhead of
+  :mod:`lt_graph.graph.arrow` (chain, no points, border), factorised in the same pass that forms it.
+  A pivot that fails at ``lambda = 0`` is retried with a small damping.
+* **Leaving** (:meth:`BatchedWindow.leave`): the marginals of the leaving epochs come from the last
+  factorisation by selected inversion (:meth:`ArrowSystem.marginals`), as ISAM2's
+  ``marginalCovariance`` comes from its Bayes tree at its linearisation point; the leaving epochs'
+  factors (their readings, the intervals after them, the previous marginal prior) are eliminated
+  into the new marginal prior on ``[first remaining state, border]`` from the same factorisation:
+  with ``L``, ``M_k``, ``Y_k = (L^-1 B)_k``, ``y_k = (L^-1 (-g))_k`` of the chain's block
+  Cholesky (epochs in time order, so the first ``m`` pivots are exactly the leaving epochs'),
+
+      H_xx = J_n^T J_n - M_{m-1} M_{m-1}^T,   H_xb = -M_{m-1} Y_{m-1},   H_bb = C_leaving - sum_{k<m} Y_k^T Y_k
+      g_x  = J_n^T r_n + M_{m-1} y_{m-1},     g_b  = g_b,leaving + sum_{k<m} Y_k^T y_k
+
+  (``J_n``, ``r_n``: the interval from epoch ``m-1`` to ``m`` on ``x_m``; ``C_leaving``, ``g_b,leaving``:
+  the border blocks of the leaving readings and of the previous prior, one extra pass over those
+  rows only).  The prior keeps its linearisation point (the values of that factorisation): as in
+  ISAM2, a marginalised factor's Jacobians are frozen, which is why :mod:`.run`'s warm-up applies
+  here unchanged.
+
+What it does not do (:func:`supported` says so; the replay then uses the ISAM2 window): static
+points, and readings of instruments whose factors are not batched (Leica-corrected, gimbal mirror).
+"""
+
+from __future__ import annotations
+
+import math
+
+import gtsam
+import numpy as np
+
+from factors.noise import sqrt_information
+from factors.switching import DIMENSION, _linear_rows, interval_covariance
+
+from ..graph.arrow import ArrowSystem, NotPositiveDefinite
+from ..graph.batched import (_CT_INDEX, _ROBUST_K, _BORDER_SLOTS, CARTESIAN, ROBUST_CODES, SPHERICAL,
+                             _accumulate_readings, _diagonal_whitening, _evaluate_motion, _linearize_factor_chain,
+                             _whitening, batched_kinds)
+from ..graph.build import STATE_MODEL, first_state_sigmas, row_covariances
+from ..graph.marginals import JointCovariance
+from ..models.instruments import Spherical
+from ..models.motion import MODELS
+from ..models.readings import instrument_of
+from ..types import Log, Scene
+from .smoother import SETTLED_SIGMA
+
+__all__ = ["DECREASE_TOL", "BatchedWindow", "supported"]
+
+_POSITION = np.asarray(MODELS[STATE_MODEL].position_index, np.int64)
+#: predicted decrease of the cost (0.5 chi^2) below which an update's Gauss-Newton stops
+DECREASE_TOL = 1e-3
+_DAMPING = (1e-9, 1e-6, 1e-3)  # lambdas tried when a pivot fails at lambda 0
+_NO_MOTION = (np.zeros(0, np.int64), np.zeros(0, bool), *(np.zeros((0, DIMENSION, DIMENSION)),) * 5, np.zeros(0))
+
+
+def supported(scene: Scene, static_rows: int) -> bool:
+    """Whether :class:`BatchedWindow` evaluates every reading: no static points, spherical or Cartesian trackers."""
+    return not static_rows and all(type(instrument_of(t)) in batched_kinds() for t in scene.trackers)
+
+
+class _Tables:
+    """The intervals' whitened rows, one class per distinct (factor mode, step) (``BatchProblem.set_modes``)."""
+
+    def __init__(self, motion):
+        self.motion = motion
+        self.index: dict[tuple[str, float], int] = {}
+        self.rows_k, self.rows_next, self.is_ct, self.steps = [], [], [], []
+        self._arrays = None
+
+    def classify(self, mode: str, dt: float) -> int:
+        key = (mode, round(float(dt), 12))
+        c = self.index.get(key)
+        if c is None:
+            m = self.motion
+            covariance = interval_covariance(mode, dt, m.psd, turn_rate_psd=m.turn_rate_psd, sigma_idle=m.sigma_idle,
+                                             sigma_switch=m.sigma_switch, sigma_turn_switch=m.sigma_turn_switch)
+            w = sqrt_information(covariance)
+            if mode == "ct":
+                self.rows_k.append(np.zeros((DIMENSION, DIMENSION)))
+                self.rows_next.append(w)
+                self.is_ct.append(True)
+            else:
+                a_k, a_next = _linear_rows(mode, dt)
+                self.rows_k.append(w @ a_k)
+                self.rows_next.append(w @ a_next)
+                self.is_ct.append(False)
+            self.steps.append(float(dt))
+            c = self.index[key] = len(self.steps) - 1
+            self._arrays = None
+        return c
+
+    def arrays(self):
+        if self._arrays is None:
+            rows_k, rows_next = np.array(self.rows_k), np.array(self.rows_next)
+            self._arrays = (np.array(self.is_ct, bool), rows_k, rows_next,
+                            np.einsum("cli,clj->cij", rows_k, rows_k), np.einsum("cli,clj->cij", rows_next, rows_next),
+                            np.einsum("cli,clj->cij", rows_k, rows_next), np.array(self.steps, float))
+        return self._arrays
+
+    def compact(self, used: np.ndarray) -> np.ndarray:
+        """Keep only the classes in ``used`` (the window's); returns the old-to-new map."""
+        keep = np.unique(used)
+        remap = np.full(len(self.steps), -1, np.int64)
+        remap[keep] = np.arange(len(keep))
+        self.rows_k = [self.rows_k[i] for i in keep]
+        self.rows_next = [self.rows_next[i] for i in keep]
+        self.is_ct = [self.is_ct[i] for i in keep]
+        self.steps = [self.steps[i] for i in keep]
+        self.index = {k: int(remap[c]) for k, c in self.index.items() if remap[c] >= 0}
+        self._arrays = None
+        return remap
+
+
+class BatchedWindow:
+    """The epochs of the window and the unknowns, solved by the batched engine (module docstring).
+
+    The interface :class:`.run._Run` drives (``size``, ``updates``, ``rebuilds``, ``unsettled``,
+    ``needs_rebuild``, ``rebuild``, ``estimates``, ``joint``) plus :meth:`add`, :meth:`update` and
+    :meth:`leave`, which take and give arrays instead of GTSAM factors.
+    """
+
+    def __init__(self, model, scene: Scene, max_iterations: int = 4):
+        self.model, self.scene = model, scene
+        self.max_iterations = int(max_iterations)
+        self.robust_code = ROBUST_CODES[model.robust]
+        self.robust_k = float(model.robust_k if model.robust_k is not None else _ROBUST_K.get(model.robust, 1.0))
+        self.priors, initial = model.unknowns()
+        self.border = gtsam.Values(initial)
+        self.border_keys = [int(k) for k in model.unknown_keys]
+        dims = {int(k): int(d) for k, d in initial.dims().items()}
+        self.border_dims = [dims[k] for k in self.border_keys]
+        starts = np.concatenate([[0], np.cumsum(self.border_dims)]).astype(int)
+        self.border_offsets = {k: int(starts[i]) for i, k in enumerate(self.border_keys)}
+        self.nb = int(starts[-1])
+        self._prior_layout = []
+        for i in range(self.priors.size()):
+            self._prior_layout.append([(self.border_offsets[int(k)], dims[int(k)]) for k in self.priors.at(i).keys()])
+        self._setups = model.base.trackers
+        self._groups = self._group_tables()
+        self.tables = _Tables(model.motion)
+        self.first = 0  # number of the window's oldest epoch
+        self.states = np.zeros((0, DIMENSION))
+        self.klass = np.zeros(0, np.int64)  # class of the interval k -> k + 1, for k < size - 1
+        self.row_epoch = np.zeros(0, np.int64)  # absolute epoch numbers, nondecreasing
+        self.row_group = np.zeros(0, np.int64)
+        self.row_ideal = np.zeros((0, 3))
+        self.row_present = np.zeros((0, 3))
+        self.row_whiten = np.zeros((0, 3, 3))
+        self.first_prior: np.ndarray | None = None  # mean of the first state's prior while epoch 0 is in the window
+        self._first_information = 1.0 / first_state_sigmas() ** 2
+        #: the marginal prior on [first state, border]: (H, g at its point, state point, border point)
+        self.marginal: tuple[np.ndarray, np.ndarray, np.ndarray, gtsam.Values] | None = None
+        self._last = None  # the last factorisation (see _solve_once)
+        self._last_time: float | None = None
+        self.updates = self.rebuilds = self.iterations = self.damped = 0
+        self.settings = None
+
+    # ------------------------------------------------------------------ layout
+
+    def _group_tables(self):
+        """Per scene tracker: kind, pose (key or fixed), latency, offset and the border columns of the kernel."""
+        groups = []
+        for setup in self._setups:
+            kind = SPHERICAL if isinstance(setup.instrument, Spherical) else CARTESIAN
+            fixed = setup.pose if isinstance(setup.pose, gtsam.Pose3) else None
+            cols = np.full(_BORDER_SLOTS, -1, np.int64)
+            pose_key = None if fixed is not None else int(setup.pose)
+            if pose_key is not None:
+                cols[:6] = self.border_offsets[pose_key] + np.arange(6)
+            if setup.latency_key is not None:
+                cols[6] = self.border_offsets[int(setup.latency_key)]
+            offset_key = setup.offset_key if kind == SPHERICAL else None
+            if offset_key is not None:
+                cols[7] = self.border_offsets[int(offset_key)]
+            groups.append(dict(kind=kind, fixed=fixed, pose_key=pose_key, latency_key=setup.latency_key,
+                               latency=float(setup.latency_s), offset_key=offset_key,
+                               offset=float(setup.range_offset_m), cols=cols))
+        self._kinds = np.array([g["kind"] for g in groups], np.int64)
+        self._cols = np.array([g["cols"] for g in groups], np.int64).reshape(-1, _BORDER_SLOTS)
+        return groups
+
+    def _group_values(self, border: gtsam.Values):
+        rot, trans, lat, off = [], [], [], []
+        for g in self._groups:
+            pose = g["fixed"] if g["fixed"] is not None else border.atPose3(g["pose_key"])
+            rot.append(pose.rotation().matrix())
+            trans.append(np.asarray(pose.translation(), float))
+            lat.append(border.atDouble(g["latency_key"]) if g["latency_key"] is not None else g["latency"])
+            off.append(border.atDouble(g["offset_key"]) if g["offset_key"] is not None else g["offset"])
+        return (np.ascontiguousarray(np.array(rot).reshape(-1, 3, 3)), np.ascontiguousarray(np.array(trans).reshape(-1, 3)),
+                np.array(lat, float), np.array(off, float))
+
+    @property
+    def size(self) -> int:
+        return len(self.states)
+
+    @property
+    def persistent(self) -> list[int]:
+        return self.border_keys
+
+    # ------------------------------------------------------------------ adding
+
+    def add(self, times: np.ndarray, states: np.ndarray, modes, numbers: range, rows: Log,
+            row_numbers: np.ndarray) -> None:
+        """New epochs (numbers ``numbers``, after the window's): their initial ``states``, the factor mode of the
+        interval ending at each (``times`` its end; the first epoch of all gets the first-state prior instead),
+        and their kinematic ``rows`` with each row's epoch number."""
+        n_new = len(numbers)
+        if n_new:
+            if numbers.start != self.first + self.size:
+                raise ValueError("epochs must enter in order")
+            new_classes = []
+            previous = self._last_time if self.size else None
+            for i in range(n_new):
+                t = float(times[i])
+                if numbers.start + i == 0:
+                    self.first_prior = np.array(states[0], float)
+                elif previous is not None:
+                    new_classes.append(self.tables.classify(modes[i], t - previous))
+                previous = t
+            self._last_time = previous
+            self.states = np.concatenate([self.states, np.asarray(states, float).reshape(-1, DIMENSION)])
+            if new_classes:
+                self.klass = np.concatenate([self.klass, np.asarray(new_classes, np.int64)])
+            if len(self.tables.steps) > 4096:
+                self.klass = self.tables.compact(self.klass)[self.klass]
+        if len(rows):
+            self._add_rows(rows, np.asarray(row_numbers, np.int64))
+
+    def _add_rows(self, rows: Log, numbers: np.ndarray) -> None:
+        readings = rows.readings()
+        covariances = row_covariances(rows, self.scene, readings)
+        n = len(rows)
+        ideal = np.zeros((n, 3))
+        present = np.isfinite(readings).astype(float)
+        whiten = np.zeros((n, 3, 3))
+        trackers = rows.tracker.astype(np.int64)
+        for ti in np.unique(trackers).tolist():
+            sel = np.flatnonzero(trackers == ti)
+            setup = self._setups[ti]
+            z = readings[sel]
+            p = present[sel]
+            if self._groups[ti]["kind"] == SPHERICAL:
+                if not p.any(axis=1).all():
+                    raise ValueError("a reading needs at least one of range, azimuth, zenith")
+                zenith = np.where(p[:, 2] > 0, z[:, 2], math.pi / 2)
+                back = np.where(p[:, 2] > 0, np.sin(zenith) < 0.0, rows.face[sel] == 2)
+                azimuth = np.where(p[:, 1] > 0, z[:, 1], 0.0)
+                ideal[sel] = np.column_stack([np.where(p[:, 0] > 0, z[:, 0], 0.0),
+                                              np.where(back, azimuth - math.pi, azimuth),
+                                              np.where(back, 2 * math.pi - zenith, zenith)])
+                sigmas = setup.tracker.measurement_sigmas
+            else:
+                ideal[sel] = np.where(p > 0, z, 0.0)
+                sigmas = setup.tracker.cartesian_sigmas
+            if covariances is not None:
+                whiten[sel] = _whitening(covariances[sel], p)
+            else:
+                whiten[sel] = _diagonal_whitening(np.asarray(sigmas, float), p)
+        order = np.argsort(numbers, kind="stable")
+        self.row_epoch = np.concatenate([self.row_epoch, numbers[order]])
+        self.row_group = np.concatenate([self.row_group, trackers[order]])
+        self.row_ideal = np.concatenate([self.row_ideal, ideal[order]])
+        self.row_present = np.concatenate([self.row_present, present[order]])
+        self.row_whiten = np.concatenate([self.row_whiten, whiten[order]])
+
+    # ------------------------------------------------------------------ solving
+
+    def _border_vector(self, lin: gtsam.Values, current: gtsam.Values) -> np.ndarray:
+        """``current - lin`` in the border's tangent (GTSAM's local coordinates), in the border's order."""
+        delta = lin.localCoordinates(current)
+        out = np.empty(self.nb)
+        for key, dim in zip(self.border_keys, self.border_dims):
+            start = self.border_offsets[key]
+            out[start:start + dim] = delta.at(key)
+        return out
+
+    def _extras(self, states, border, D, B, g, C, gb, has_extra) -> None:
+        """The factors outside the kernel: the unknowns' priors (GTSAM), the first state's prior, the marginal
+        prior, into the blocks (gradient convention: ``+ J^T r``)."""
+        if self.priors.size():
+            linear = self.priors.linearize(border)
+            for i, layout in enumerate(self._prior_layout):
+                a, b = linear.at(i).jacobian()
+                a, b = np.asarray(a, float), np.asarray(b, float)
+                cols = np.concatenate([np.arange(s, s + d) for s, d in layout])
+                C[np.ix_(cols, cols)] += a.T @ a
+                gb[cols] -= a.T @ b
+        if not len(states):
+            return
+        if self.first == 0 and self.first_prior is not None:
+            has_extra[0] = True
+            D[0] += np.diag(self._first_information)
+            g[0] += self._first_information * (states[0] - self.first_prior)
+        if self.marginal is not None:
+            H, g0, x_lin, b_lin = self.marginal
+            dz = np.concatenate([states[0] - x_lin, self._border_vector(b_lin, border)])
+            grad = g0 + H @ dz
+            has_extra[0] = True
+            D[0] += H[:DIMENSION, :DIMENSION]
+            B[0] += H[:DIMENSION, DIMENSION:]
+            g[0] += grad[:DIMENSION]
+            C += H[DIMENSION:, DIMENSION:]
+            gb += grad[DIMENSION:]
+
+    def _solve_once(self, lam: float):
+        """One fused linearise-and-factorise pass at the current values and its step (not applied)."""
+        states, border = self.states, self.border
+        n, nb = len(states), self.nb
+        D = np.empty((n, DIMENSION, DIMENSION))
+        E = np.empty((max(n - 1, 0), DIMENSION, DIMENSION))
+        B = np.empty((n, DIMENSION, nb))
+        g = np.empty((n, DIMENSION))
+        C = np.zeros((nb, nb))
+        gb = np.zeros(nb)
+        has_extra = np.zeros(n, bool)
+        if n:
+            D[0] = 0.0
+            B[0] = 0.0
+            g[0] = 0.0
+            if n > 1:
+                E[0] = 0.0
+        self._extras(states, border, D, B, g, C, gb, has_extra)
+        schur, schur_rhs = np.zeros((nb, nb)), np.zeros(nb)
+        if n:
+            rot, trans, lat, off = self._group_values(border)
+            row_start = np.searchsorted(self.row_epoch, self.first + np.arange(n + 1)).astype(np.int64)
+            motion = (self.klass, *self.tables.arrays()) if n > 1 else _NO_MOTION
+            _, _, bad = _linearize_factor_chain(
+                states, *motion, *_CT_INDEX, row_start, self.row_group, self.row_epoch - self.first, self.row_ideal,
+                self.row_present, np.arange(len(self.row_epoch), dtype=np.int64), self.row_whiten, self._kinds, rot,
+                trans, lat, off, self._cols, self.robust_code, self.robust_k, has_extra, float(lam), D, E, B, g, C,
+                gb, schur, schur_rhs)
+            if bad >= 0:
+                raise NotPositiveDefinite(f"window epoch {bad}: pivot not positive")
+        system = ArrowSystem(D, E, B, g, np.zeros((0, 3, 3)), np.zeros((0, 3, nb)), np.zeros((0, 3)), C, gb,
+                             chain_factored=True, chain_schur=schur, chain_rhs=schur_rhs, factored_lambda=float(lam))
+        y = g.copy()  # (L^-1 (-g)): the solve overwrites it, the marginalisation needs it
+        chain, _, border_delta = system.solve(float(lam), in_place=True)
+        return system, y, chain, border_delta
+
+    def _factorised(self):
+        for lam in (0.0,) + _DAMPING:
+            try:
+                result = self._solve_once(lam)
+            except NotPositiveDefinite:
+                continue
+            if lam:
+                self.damped += 1
+            return lam, result
+        raise NotPositiveDefinite("the window's system is indeterminate even damped")
+
+    def update(self) -> None:
+        """Gauss-Newton on the window until the predicted decrease is below :data:`DECREASE_TOL` (module
+        docstring); the last factorisation is kept for :meth:`leave` and the unknowns' covariance."""
+        self.updates += 1
+        for _ in range(max(1, self.max_iterations)):
+            lam, (system, y, chain, border_delta) = self._factorised()
+            states, border = self.states.copy(), gtsam.Values(self.border)
+            self._last = (system, y, states, border, lam)
+            self.states = self.states + chain
+            if self.nb:
+                vector = gtsam.VectorValues()
+                for key, dim in zip(self.border_keys, self.border_dims):
+                    start = self.border_offsets[key]
+                    vector.insert(key, border_delta[start:start + dim])
+                self.border = self.border.retract(vector)
+            self.iterations += 1
+            if -0.5 * system.gradient_step < DECREASE_TOL:
+                break
+
+    # ------------------------------------------------------------------ leaving
+
+    def leave(self, count: int, marginalize: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """The ``count`` oldest epochs: their current states and marginal position covariances (from the last
+        factorisation); with ``marginalize`` they are eliminated into the marginal prior (module docstring)."""
+        if count <= 0:
+            return np.zeros((0, DIMENSION)), np.zeros((0, 3, 3))
+        if self._last is None:
+            self.update()
+        system, y, lin_states, lin_border, _ = self._last
+        n = len(lin_states)
+        if count > n:
+            raise ValueError(f"cannot remove {count} of {n} epochs")
+        prior = self._marginal_prior(count, system, y, lin_states, lin_border) if marginalize and count < n else None
+        system.factored = False  # (solve factorised the border; marginals factorise it again at lambda 0)
+        system.factored_lambda = 0.0  # (a damped factorisation: its marginals are approximate)
+        chain, _, border_covariance = system.marginals(_POSITION)
+        self._border_covariance = border_covariance
+        states = self.states[:count].copy()
+        self._drop(count)
+        if marginalize:
+            self.marginal = prior
+        self._last = None
+        return states, chain[:count]
+
+    def _marginal_prior(self, m, system, y, lin_states, lin_border):
+        nb, dim = self.nb, DIMENSION
+        Y, L_next = system.chain_border, system.chain_next  # Y_k and M_k of the chain's factorisation
+        M, Yl, yl = L_next[m - 1], Y[m - 1], y[m - 1]
+        # the leaving epochs' readings' border blocks, and the previous prior's, at the factorisation's point
+        C = np.zeros((nb, nb))
+        gb = np.zeros(nb)
+        stop = int(np.searchsorted(self.row_epoch, self.first + m))
+        if nb and stop:
+            rot, trans, lat, off = self._group_values(lin_border)
+            groups = self.row_group[:stop]
+            D0, B0, g0 = np.zeros((m, dim, dim)), np.zeros((m, dim, nb)), np.zeros((m, dim))
+            for gi in np.unique(groups).tolist():
+                sel = np.flatnonzero(groups == gi)
+                _accumulate_readings(self._kinds[gi], True, np.ascontiguousarray(self.row_epoch[sel] - self.first),
+                                     lin_states, np.ascontiguousarray(self.row_ideal[sel]),
+                                     np.ascontiguousarray(self.row_present[sel]), np.ascontiguousarray(self.row_whiten[sel]),
+                                     rot[gi], trans[gi], lat[gi], off[gi], self._cols[gi], self.robust_code,
+                                     self.robust_k, True, D0, B0, g0, C, gb)
+        if self.marginal is not None and nb:
+            H, g_old, x_lin, b_lin = self.marginal
+            dz = np.concatenate([lin_states[0] - x_lin, self._border_vector(b_lin, lin_border)])
+            grad = g_old + H @ dz
+            C += H[dim:, dim:]
+            gb += grad[dim:]
+        # the interval m-1 -> m on x_m
+        is_ct, rows_k, rows_next, _, _, _, steps = self.tables.arrays()
+        r, jk, jn = np.empty((1, dim)), np.empty((1, dim, dim)), np.empty((1, dim, dim))
+        _evaluate_motion(np.ascontiguousarray(lin_states[m - 1:m + 1]), self.klass[m - 1:m], is_ct, rows_k, rows_next,
+                         steps, *_CT_INDEX, r, jk, jn)
+        H = np.zeros((dim + nb, dim + nb))
+        grad = np.zeros(dim + nb)
+        H[:dim, :dim] = jn[0].T @ jn[0] - M @ M.T
+        grad[:dim] = jn[0].T @ r[0] + M @ yl
+        if nb:
+            Ys = Y[:m]
+            cross = -M @ Yl
+            H[:dim, dim:] = cross
+            H[dim:, :dim] = cross.T
+            H[dim:, dim:] = C - np.einsum("kla,klb->ab", Ys, Ys)
+            grad[dim:] = gb + np.einsum("kla,kl->a", Ys, y[:m])
+        return 0.5 * (H + H.T), grad, lin_states[m].copy(), gtsam.Values(lin_border)
+
+    def _drop(self, count: int) -> None:
+        self.first += count
+        self.states = self.states[count:]
+        self.klass = self.klass[count:] if len(self.klass) >= count else self.klass[:0]
+        stop = int(np.searchsorted(self.row_epoch, self.first))
+        self.row_epoch, self.row_group = self.row_epoch[stop:], self.row_group[stop:]
+        self.row_ideal, self.row_present, self.row_whiten = self.row_ideal[stop:], self.row_present[stop:], \
+            self.row_whiten[stop:]
+        if self.first > 0:
+            self.first_prior = None
+
+    # ------------------------------------------------------------------ the unknowns
+
+    def border_covariance(self) -> np.ndarray:
+        """The unknowns' joint covariance (tangent, the border's order) from the last factorisation."""
+        if self._last is None:
+            if not self.size:
+                return getattr(self, "_border_covariance", np.zeros((self.nb, self.nb)))
+            self.update()
+        system, _, _, _, lam = self._last
+        schur = system.border + lam * np.eye(self.nb) - system.chain_schur
+        return np.linalg.inv(0.5 * (schur + schur.T)) if self.nb else np.zeros((0, 0))
+
+    def estimates(self) -> gtsam.Values:
+        return gtsam.Values(self.border)
+
+    def joint(self, keys) -> JointCovariance:
+        keys = tuple(int(k) for k in keys)
+        covariance = self.border_covariance()
+        index = np.concatenate([np.arange(self.border_offsets[k], self.border_offsets[k] + d)
+                                for k in keys for d in [self.border_dims[self.border_keys.index(k)]]])
+        slices, start = {}, 0
+        for k in keys:
+            d = self.border_dims[self.border_keys.index(k)]
+            slices[k] = slice(start, start + d)
+            start += d
+        return JointCovariance(keys, covariance[np.ix_(index, index)], slices)
+
+    def unsettled(self) -> list[int]:
+        """As :meth:`.smoother.LagSmoother.unsettled`, from the window's last factorisation."""
+        covariance = None
+        out = []
+        for key, dim in zip(self.border_keys, self.border_dims):
+            limit = SETTLED_SIGMA.get(chr(gtsam.Symbol(key).chr()))
+            if limit is None:
+                continue
+            if covariance is None:
+                covariance = self.border_covariance()
+            start = self.border_offsets[key]
+            if float(np.max(np.diag(covariance)[start:start + dim])) > limit**2:
+                out.append(key)
+        return out
+
+    def needs_rebuild(self, beyond_sigma: bool = False) -> bool:
+        """Never: every factor of the window is relinearised at every update (only the marginal prior is frozen,
+        and no rebuild could relinearise it either)."""
+        return False
+
+    def rebuild(self) -> None:
+        self.rebuilds += 1
+
+    def use_qr(self) -> None:
+        pass
