@@ -222,18 +222,21 @@ def starter_scene(log: Log, *, instrument: str | None = None) -> str:
 
 
 def smooth(log: Log, scene: Scene, *, strategy: str = "viterbi", robust: str | None = None,
-           gap_epoch_s: float | None = None, progress: bool = False, options=None) -> Result:
+           gap_epoch_s: float | None = None, progress: bool = False, segments: int | None = None,
+           scheduler=None, options=None) -> Result:
     """Joint batch smoothing of the path and every unknown of the scene, with marginals.
 
     ``strategy``: how the motion modes are chosen (``viterbi`` or ``imm``); ``robust``: a robust loss
     on the readings (``huber`` / ``cauchy``); ``gap_epoch_s``: path epochs at most that far apart through
-    beam breaks; ``options``: a full :class:`lt_graph.graph.smoother.SmootherOptions` (the keywords
+    beam breaks; ``segments``: solve over that many segments of the path (the same solution;
+    :mod:`lt_graph.graph.segments`); ``scheduler``: a dask.distributed address or ``Client`` to run the
+    segments on; ``options``: a full :class:`lt_graph.graph.smoother.SmootherOptions` (the keywords
     above override its fields).
     """
     from .graph.smoother import SmootherOptions, smooth as smooth_graph
 
     options = replace(options or SmootherOptions(), strategy=strategy, robust=robust, gap_epoch_s=gap_epoch_s,
-                      progress=progress)
+                      progress=progress, segments=segments, scheduler=scheduler)
     log = resolve_readings(log, scene)
     result = smooth_graph(log, scene, options)
     observability = ObservabilityResult.of(result.observability) if result.observability is not None else None

@@ -161,7 +161,7 @@ def _smooth(args) -> None:
 
     log, scene = api.read(args.log, args.scene)
     result = api.smooth(log, scene, strategy=args.strategy, robust=args.robust, gap_epoch_s=args.gap_epochs,
-                        progress=True)
+                        progress=True, segments=args.segments, scheduler=args.scheduler)
     _warn(result.warnings)
     out = Path(args.out)
     written = result.write(out, title=f"lt-graph smooth: {args.log}")
@@ -354,6 +354,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="motion-model switching: the IMM's most probable mode per interval (imm), or that solution's "
                    "modes re-estimated from the smoothed states (viterbi, default)")
     _fault_arguments(p, "; writes residuals.csv (whitened residual, weight and down-weighted flag of every reading)")
+    p.add_argument("--segments", type=_positive_int, metavar="K",
+                   help="solve over K segments of the path (each eliminates its epochs onto its ends and the "
+                   "unknowns: the same solution, the memory of one segment per worker)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run the segments on this dask.distributed scheduler "
+                   "(default: 2 segments per worker thread unless --segments)")
     p.set_defaults(run=_smooth)
 
     p = commands.add_parser("calibrate", help="static / multi-beam self-calibration: parameters.json, "

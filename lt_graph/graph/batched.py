@@ -654,8 +654,12 @@ class BatchProblem:
     def __init__(self, log: Log, scene: Scene, initial_states: np.ndarray | None, interval_modes, motion:
                  MotionSettings | None, initial_points: dict[int, np.ndarray] | None = None, *,
                  robust: str | None = None, robust_k: float | None = None, angles: bool = True,
-                 gap_epoch_s: float | None = None):
+                 gap_epoch_s: float | None = None, epoch_times: np.ndarray | None = None, priors: bool = True):
+        """``epoch_times``: the epochs given (a segment of a longer chain, :mod:`lt_graph.graph.segments`: every
+        kinematic stamp of ``log`` must be one of them) instead of :func:`epochs_of`; ``priors=False``: without
+        the scene's priors and the first state's (a segment after the first)."""
         self.log, self.scene, self.motion = log, scene, motion
+        self.with_priors = priors
         self.robust, self.robust_code = robust, ROBUST_CODES[robust]
         self.robust_k = float(robust_k if robust_k is not None else _ROBUST_K.get(robust, 1.0))
         parts = scene_unknowns(scene)
@@ -669,7 +673,16 @@ class BatchProblem:
                                        .astype(int).tolist()))
         self.border_dim = int(sum(self.border_dims))
 
-        times, epoch = epochs_of(log, gap_epoch_s)
+        if epoch_times is None:
+            times, epoch = epochs_of(log, gap_epoch_s)
+        else:
+            times = np.asarray(epoch_times, float)
+            epoch = np.full(len(log), -1, np.int64)
+            rows = np.flatnonzero(log.kinematic)
+            epoch[rows] = np.searchsorted(times, log.time_s[rows])
+            if len(rows) and (epoch[rows].max() >= len(times) or not np.array_equal(times[epoch[rows]],
+                                                                                     log.time_s[rows])):
+                raise ValueError("every kinematic stamp of the log must be one of epoch_times")
         self.epoch_times, self.row_epoch = times, epoch
         self.epoch_keys = [K.state(k) for k in range(len(times))]
         if len(times) and (initial_states is None or motion is None):
@@ -780,8 +793,9 @@ class BatchProblem:
         """The factors evaluated by GTSAM: scene priors, the first state's prior, planes, unbatched readings."""
         log, parts = self.log, self.parts
         other = gtsam.NonlinearFactorGraph()
-        other.push_back(parts.priors)
-        if len(self.epoch_keys):
+        if self.with_priors:
+            other.push_back(parts.priors)
+        if len(self.epoch_keys) and self.with_priors:
             other.add(gtsam.PriorFactorVector(self.epoch_keys[0], np.asarray(self.initial.states[0], float),
                                               gtsam.noiseModel.Diagonal.Sigmas(first_state_sigmas())))
         self.n_prior_factors = other.size()  # the scene's priors and the first state's: the first factors

@@ -80,6 +80,14 @@ def smooth_batched(log: Log, scene: Scene, options):
     from .smoother import SmootherResult, _say, initial_guess, path_of, reestimated_modes
 
     seconds: dict[str, float] = {}
+    if options.segments is not None or options.scheduler is not None:
+        client, owned = _client(options.scheduler)  # first: an unreachable scheduler fails before any work
+        try:
+            motion, filtered, states, modes, points = initial_guess(log, scene, options, seconds)
+            return _smooth_segmented(log, scene, options, seconds, motion, filtered, states, modes, points, client)
+        finally:
+            if owned is not None:
+                owned.close()
     motion, filtered, states, modes, points = initial_guess(log, scene, options, seconds)
     start = time.perf_counter()
     _say(options, f"building the batched graph ({len(log)} readings)")
@@ -137,6 +145,84 @@ def smooth_batched(log: Log, scene: Scene, options):
     seconds["observability"] = time.perf_counter() - start
     return SmootherResult(path, parameters, model, full_values, filtered, whitened, names, covariance, solves,
                           seconds, observability, warnings)
+
+
+def _client(scheduler):
+    """``(client, the client if made here)``; an unreachable address is an input error (exit 2, no output)."""
+    if scheduler is None:
+        return None, None
+    try:
+        from dask.distributed import Client
+    except ImportError as err:
+        raise ImportError("a dask scheduler needs dask.distributed: pip install 'lt-graph[dask]'") from err
+    if isinstance(scheduler, Client):
+        return scheduler, None
+    try:
+        client = Client(scheduler, timeout=10)
+    except (OSError, TimeoutError, ValueError) as exc:
+        from ..errors import InputError
+
+        raise InputError("--scheduler", f"cannot reach the dask scheduler {scheduler!r}: {exc}") from None
+    return client, client
+
+
+def _smooth_segmented(log, scene, options, seconds, motion, filtered, states, modes, points, client):
+    """The segmented solve (:mod:`lt_graph.graph.segments`); the rest as :func:`smooth_batched`."""
+    from .segments import SegmentedProblem, optimize_segmented
+    from .smoother import SmootherResult, _say, observed_epochs, path_of, reestimated_modes
+
+    if points:
+        from ..errors import InputError
+
+        raise InputError(log.source or "log", "--segments / --scheduler take kinematic logs: this one has static "
+                         "points (a point read from several segments would couple them)")
+    times, _ = observed_epochs(log, options.gap_epoch_s)
+    n_segments = options.segments or max(1, 2 * (len(client.nthreads()) if client is not None else 1))
+    start = time.perf_counter()
+    _say(options, f"segments: {n_segments} over {len(times)} epochs"
+                  + (f" on {options.scheduler}" if client is not None else ""))
+    segmented = SegmentedProblem(log, scene, states, times, list(modes), motion, segments=n_segments,
+                                 robust=options.robust, robust_k=options.robust_k, client=client)
+    seconds["build"] = time.perf_counter() - start
+    start = time.perf_counter()
+    params = SolverParams(max_iterations=options.max_iterations)
+    solves = [optimize_segmented(segmented, params)]
+    if len(times) > 1 and options.strategy == "viterbi" and scene.motion is not None:
+        for _ in range(options.passes):
+            _say(options, "re-estimating the modes from the smoothed states (Viterbi)")
+            modes = reestimated_modes(segmented.states(), times, motion, scene, log, options)
+            segmented.set_modes(modes)
+            solves.append(optimize_segmented(segmented, params))
+    seconds["solve"] = time.perf_counter() - start
+    start = time.perf_counter()
+    positions, border_covariance = segmented.marginals() if options.marginals else (None, None)
+    final_states = segmented.states()
+    border_values = segmented.border_values
+    problem = BatchProblem(log, scene, final_states, modes, motion, None, robust=options.robust,
+                           robust_k=options.robust_k, gap_epoch_s=options.gap_epoch_s)
+    values = BatchValues(final_states, problem.initial.points, border_values)
+    for s in solves:
+        s.values = values
+    model = DeferredModelGraph(problem, states, None, options)
+    marginals = None if positions is None else StructuredMarginals(
+        problem.epoch_keys, positions, [], np.zeros((0, 3, 3)), problem.border_keys, problem.border_dims,
+        border_covariance)
+    parameters = named_parameters(model, values.border, marginals, scene)
+    names, covariance = named_covariance(model, values.border, marginals) if marginals is not None \
+        else ([], np.zeros((0, 0)))
+    whitened = problem.whitened_residuals(values)
+    finite = whitened[np.isfinite(whitened)]
+    parameters = ParameterSet(parameters.parameters, float(np.sqrt(np.mean(finite**2))) if finite.size else None,
+                              int(finite.size))
+    path = path_of(times, final_states, positions if positions is not None else np.full((len(times), 3, 3), np.nan),
+                   problem.interval_modes)
+    seconds["marginals"] = time.perf_counter() - start
+    start = time.perf_counter()
+    observability = observability_batched(problem, values, scene, model) if model.unknowns else None
+    parameters, warnings = apply_observability(parameters, observability, scene)
+    seconds["observability"] = time.perf_counter() - start
+    return SmootherResult(path, parameters, model, lambda: problem.gtsam_values(values), filtered, whitened, names,
+                          covariance, solves, seconds, observability, warnings)
 
 
 def structured_marginals(problem: BatchProblem, values: BatchValues) -> StructuredMarginals | None:

@@ -108,6 +108,10 @@ class SmootherOptions:
     # "batched": the graph evaluated in batches and solved by its arrow structure (lt_graph.graph.batched, .arrow),
     # for logs whose trackers are all spherical or Cartesian; "gtsam": the GTSAM factor graph itself (every model)
     engine: str = "batched"
+    # the batched engine's solve over this many segments of the chain (lt_graph.graph.segments), in this
+    # process or, with ``scheduler`` (a dask.distributed address, or a Client), on a cluster
+    segments: int | None = None
+    scheduler: object = None
 
 
 @dataclass(eq=False)
@@ -420,6 +424,11 @@ def _smooth(log: Log, scene: Scene, options: SmootherOptions) -> SmootherResult:
         from .batched_smoother import smooth_batched
 
         return smooth_batched(log, scene, options)
+    if options.segments is not None or options.scheduler is not None:
+        from ..errors import InputError
+
+        raise InputError("--segments", "the segmented solve is the batched engine's: every tracker must be "
+                         "spherical or cartesian (Leica-corrected and gimbal-mirror readings are not batched)")
     seconds: dict[str, float] = {}
     model, motion, filtered, points = prepare(log, scene, options, seconds)
     start = time.perf_counter()
