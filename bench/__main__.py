@@ -22,6 +22,7 @@ BENCHMARKS = {
     "solver": "bench.solver",
     "imm_step": "bench.imm_step",
     "smoother": "bench.smoother",
+    "scale": "bench.scale",
     "replay": "bench.replay",
     "calibration_peer": "bench.calibration_peer",
     "robust": "bench.robust",

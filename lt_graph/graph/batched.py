@@ -821,21 +821,23 @@ class BatchProblem:
             plane_index = int(log.plane[np.flatnonzero(log.point == j)[0]])
             other.add(plane_factor(self.scene, parts, log.plane_ids[plane_index], self.point_keys[int(j)]))
         self.other = other
-        self._border_and_local_dims = {**dict(zip(self.border_keys, self.border_dims)),
-                                       **{key: DIMENSION for key in self.epoch_keys},
-                                       **{key: 3 for key in self.point_keys.values()}}
-        # each factor's keys by role: ('e', epoch) | ('p', point) | ('b', border offset), and its dims
-        epoch_of = {key: k for k, key in enumerate(self.epoch_keys)}
+        # each factor's keys by role: ('e', epoch) | ('p', point) | ('b', border offset), with their dims (no
+        # dictionary over the epochs: an epoch key is K.state(k), read back by arithmetic)
         point_of = {key: self.point_index[j] for j, key in self.point_keys.items()}
+        first_state, n_epochs = K.state(0), len(self.epoch_times)
+        self._border_and_local_dims = {**dict(zip(self.border_keys, self.border_dims)),
+                                       **{key: 3 for key in self.point_keys.values()}}
         self._other_layout = []
         self._other_epochs, self._other_points = set(), set()
         for i in range(other.size()):
             roles = []
             for key in other.at(i).keys():
                 key = int(key)
-                if key in epoch_of:
-                    roles.append(("e", epoch_of[key]))
-                    self._other_epochs.add(epoch_of[key])
+                if 0 <= key - first_state < n_epochs:
+                    k = key - first_state
+                    roles.append(("e", k))
+                    self._other_epochs.add(k)
+                    self._border_and_local_dims[key] = DIMENSION
                 elif key in point_of:
                     roles.append(("p", point_of[key]))
                     self._other_points.add(point_of[key])

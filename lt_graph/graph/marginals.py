@@ -162,7 +162,7 @@ class StructuredMarginals:
     def __init__(self, epoch_keys: Sequence[int], epoch_positions: np.ndarray, point_keys: Sequence[int],
                  point_covariances: np.ndarray, border_keys: Sequence[int], border_dims: Sequence[int],
                  border_covariance: np.ndarray):
-        self._epoch = {int(k): i for i, k in enumerate(epoch_keys)}
+        self._epoch_keys = np.asarray(epoch_keys, dtype=np.uint64)  # sorted: K.state(k) in k order (no dict)
         self._positions = epoch_positions
         self._point = {int(k): i for i, k in enumerate(point_keys)}
         self._points = point_covariances
@@ -186,10 +186,14 @@ class StructuredMarginals:
 
     def position_covariances(self, keys: Sequence[int], state_model=None) -> np.ndarray:
         """(len(keys), 3, 3) for epoch keys (their position block) or point keys."""
-        keys = [int(k) for k in keys]
-        if all(k in self._epoch for k in keys):
-            return self._positions[np.array([self._epoch[k] for k in keys], int)] if keys else np.zeros((0, 3, 3))
-        return np.array([self.covariance(k)[:3, :3] for k in keys]).reshape(len(keys), 3, 3)
+        wanted = np.asarray([int(k) for k in keys], dtype=np.uint64)
+        index = np.searchsorted(self._epoch_keys, wanted)
+        inside = index < len(self._epoch_keys)
+        if len(wanted) and inside.all() and np.array_equal(self._epoch_keys[index], wanted):
+            return self._positions[index]
+        if not len(wanted):
+            return np.zeros((0, 3, 3))
+        return np.array([self.covariance(int(k))[:3, :3] for k in wanted]).reshape(len(wanted), 3, 3)
 
     def joint(self, keys: Sequence[int]) -> JointCovariance:
         keys = tuple(int(k) for k in keys)
