@@ -376,10 +376,16 @@ class ArrowSystem:
     chain_schur: np.ndarray | None = None
     chain_rhs: np.ndarray | None = None
     factored_lambda: float = 0.0
+    # when ``chain_next`` is not stored (empty): the object that recomputes the M_k blocks in the backward passes
+    # (lt_graph.graph.batched.MotionCoupling: the motion intervals at the linearisation point)
+    coupling: object = None
 
     @classmethod
-    def zeros(cls, n_epochs: int, state_dim: int, n_points: int, point_dim: int, border_dim: int) -> "ArrowSystem":
-        return cls(np.zeros((n_epochs, state_dim, state_dim)), np.zeros((max(n_epochs - 1, 0), state_dim, state_dim)),
+    def zeros(cls, n_epochs: int, state_dim: int, n_points: int, point_dim: int, border_dim: int,
+              store_next: bool = True) -> "ArrowSystem":
+        """Zero blocks; ``store_next=False`` leaves ``chain_next`` empty (see ``coupling``)."""
+        return cls(np.zeros((n_epochs, state_dim, state_dim)),
+                   np.zeros((max(n_epochs - 1, 0) if store_next else 0, state_dim, state_dim)),
                    np.zeros((n_epochs, state_dim, border_dim)), np.zeros((n_epochs, state_dim)),
                    np.zeros((n_points, point_dim, point_dim)), np.zeros((n_points, point_dim, border_dim)),
                    np.zeros((n_points, point_dim)), np.zeros((border_dim, border_dim)), np.zeros(border_dim))
@@ -390,6 +396,7 @@ class ArrowSystem:
                   self.point_border, self.point_gradient, self.border, self.border_gradient):
             a.fill(0.0)
         self.factored = self.chain_factored = False
+        self.coupling = None
 
     @property
     def border_dim(self) -> int:
@@ -435,7 +442,9 @@ class ArrowSystem:
         chain = r_chain if in_place else np.empty_like(r_chain)
         points = r_points if in_place else np.empty_like(r_points)
         total = float(border_gradient @ border_delta)
-        if len(chain):
+        if len(chain) and self.coupling is not None:
+            total -= self.coupling.back_chain(self, r_chain, border_delta, chain)
+        elif len(chain):
             total -= _back_chain(self.chain_diagonal, self.chain_next, self.chain_border, r_chain, border_delta, chain)
         if len(points):
             total -= _back_points(self.point_diagonal, self.point_border, r_points, border_delta, points)
@@ -450,7 +459,10 @@ class ArrowSystem:
         index = np.asarray(state_index, np.int64)
         chain = np.empty((len(self.chain_diagonal), len(index), len(index)))
         points = np.empty(self.point_diagonal.shape)
-        if len(chain):
+        if len(chain) and self.coupling is not None:
+            self.coupling.border_solve(self)
+            self.coupling.marginals(self, border_covariance, index, chain)
+        elif len(chain):
             _chain_border_solve(self.chain_diagonal, self.chain_next, self.chain_border)
             _chain_marginals(self.chain_diagonal, self.chain_next, self.chain_border, border_covariance, index, chain)
         if len(points):

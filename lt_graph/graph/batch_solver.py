@@ -44,6 +44,7 @@ def optimize_batched(problem: BatchProblem, initial: BatchValues, params: Solver
     start = time.perf_counter()
     values = initial.copy()
     trial = initial.copy()  # the two buffers of the loop: no array of the log's size allocated per step
+    del initial
     error = problem.error(values)
     result = SolverResult(values, error, error, 0, 0, p.lambda_initial, False, "", [])
     if error <= p.error_tol:

@@ -41,7 +41,7 @@ from ..errors import InputError
 from ..models.instruments import Cartesian, Spherical
 from ..types import Log, Scene
 from . import keys as K
-from .arrow import ArrowSystem, NotPositiveDefinite, _cholesky, _forward, _forward_vector
+from .arrow import ArrowSystem, NotPositiveDefinite, _backward, _backward_vector, _cholesky, _forward, _forward_vector
 from .build import (MotionSettings, STATE_MODEL, first_state_sigmas, epochs_of, plane_factor, reading_factor,
                     row_covariances, scene_unknowns)
 
@@ -352,11 +352,12 @@ def _evaluate_motion(states, klass, is_ct, rows_k, rows_next, steps, pos, vel, a
 def _linearize_factor_chain(states, klass, is_ct, rows_k, rows_next, info_kk, info_nn, info_kn, steps, pos, vel,
                             acc, w, row_start, r_group, r_target, r_ideal, r_present, r_whiten, whiten_table, g_kind,
                             g_rot, g_trans, g_latency, g_offset, g_cols, robust, robust_k, has_extra, lam,
-                            D, E, B, g, C, gb, schur, schur_rhs):
+                            D, E, B, g, C, gb, schur, schur_rhs, hdiag):
     """One pass over the epochs: each epoch's blocks of ``H`` and ``g`` (its readings, the motion intervals
     around it, the GTSAM-evaluated extras already in ``D[k]`` where ``has_extra[k]``) and at once its step of
     the block Cholesky of :func:`lt_graph.graph.arrow._factor_chain` with ``lam`` on the diagonal: ``D[k] <- L_k``,
-    ``E[k] <- M_k``, ``B[k] <- Y_k``, ``g[k] <- y_k = (L^-1 (-g))_k``; ``schur += sum Y_k^T Y_k``,
+    ``E[k] <- M_k`` (unless ``E`` is empty: then only the motion intervals couple epochs and the backward
+    passes recompute ``M_k``), ``B[k] <- Y_k``, ``g[k] <- y_k = (L^-1 (-g))_k``; ``schur += sum Y_k^T Y_k``,
     ``schur_rhs += sum Y_k^T y_k``; the readings' border blocks into ``C``, ``gb``.  Each block is written once
     (no separate Hessian in memory: the pass is bound by memory traffic).  Returns (error, linearised error at
     zero, first failed epoch or -1); the same numbers as :meth:`BatchProblem.linearize` then
@@ -387,6 +388,8 @@ def _linearize_factor_chain(states, klass, is_ct, rows_k, rows_next, info_kk, in
     wt = np.empty((3, dim))
     wb = np.empty((3, 8))
     used = np.empty(8, np.int64)
+    m_prev = np.zeros((dim, dim))
+    store = E.shape[0] == n - 1  # else M_k is not kept: the backward passes recompute it (arrow.MotionCoupling)
     error = 0.0
     linear = 0.0
     for k in range(n):
@@ -395,7 +398,7 @@ def _linearize_factor_chain(states, klass, is_ct, rows_k, rows_next, info_kk, in
             dk[:, :] = D[k]
             bk[:, :] = B[k]
             gk[:] = g[k]
-            if k < n - 1:
+            if k < n - 1 and store:
                 ek[:, :] = E[k]
             else:
                 ek[:, :] = 0.0
@@ -533,11 +536,14 @@ def _linearize_factor_chain(states, klass, is_ct, rows_k, rows_next, info_kk, in
                 for j in range(dim):
                     carry_d[i, j] = nn[i, j]
         # ---- its step of the block Cholesky
+        if hdiag.shape[0] == n:
+            for i in range(dim):
+                hdiag[k, i] = dk[i, i]
         for i in range(dim):
             dk[i, i] += lam
             gk[i] = -gk[i]
         if k > 0:
-            m = E[k - 1]
+            m = m_prev
             bp, rp = B[k - 1], g[k - 1]
             for i in range(dim):
                 for j in range(i + 1):
@@ -563,7 +569,11 @@ def _linearize_factor_chain(states, klass, is_ct, rows_k, rows_next, info_kk, in
         g[k] = gk
         if k < n - 1:
             _forward(dk, ek)
-            E[k] = ek.T
+            for i in range(dim):
+                for j in range(dim):
+                    m_prev[i, j] = ek[j, i]
+            if store:
+                E[k] = m_prev
         for a in range(nb):
             t = 0.0
             for l in range(dim):
@@ -577,6 +587,190 @@ def _linearize_factor_chain(states, klass, is_ct, rows_k, rows_next, info_kk, in
                 if b != a:
                     schur[b, a] += t
     return error, linear, -1
+
+
+@njit(cache=True)
+def _coupling_transpose(D, k, states, klass, is_ct, info_kn, info_nn, steps, pos, vel, acc, w, jac, lf, out):
+    """``out = M_k^T = L_k^-1 H_{k,k+1}``, ``H_{k,k+1}`` of motion interval ``k`` recomputed at ``states`` (as
+    :func:`_linearize_factor_chain` formed it: ``info_kn`` of a linear class, ``-F^T Lambda`` of a CT one)."""
+    dim = states.shape[1]
+    c = klass[k]
+    if is_ct[c]:
+        ct_jacobian_into(states[k], steps[c], pos, vel, acc, w, jac)
+        nn = info_nn[c]
+        for i in range(dim):
+            for j in range(dim):
+                t = 0.0
+                for l in range(dim):
+                    t += nn[i, l] * jac[l, j]
+                lf[i, j] = t
+        for i in range(dim):
+            for j in range(dim):
+                out[i, j] = -lf[j, i]
+    else:
+        out[:, :] = info_kn[c]
+    _forward(D[k], out)
+
+
+@njit(cache=True)
+def _back_chain_recomputed(D, Y, y, border_delta, out, states, klass, is_ct, info_kn, info_nn, steps, pos, vel,
+                           acc, w):
+    """:func:`lt_graph.graph.arrow._back_chain` with ``M_k`` recomputed (not stored)."""
+    n, s, nb = D.shape[0], D.shape[1], Y.shape[2]
+    wv = np.empty(s)
+    mt = np.empty((s, s))
+    jac = np.empty((s, s))
+    lf = np.empty((s, s))
+    total = 0.0
+    for k in range(n - 1, -1, -1):
+        yk = Y[k]
+        if k < n - 1:
+            _coupling_transpose(D, k, states, klass, is_ct, info_kn, info_nn, steps, pos, vel, acc, w, jac, lf, mt)
+        for i in range(s):
+            a = y[k, i]
+            for c in range(nb):
+                a -= yk[i, c] * border_delta[c]
+            total += y[k, i] * a
+            if k < n - 1:
+                for l in range(s):
+                    a -= mt[i, l] * out[k + 1, l]
+            wv[i] = a
+        _backward_vector(D[k], wv)
+        for i in range(s):
+            out[k, i] = wv[i]
+    return total
+
+
+@njit(cache=True)
+def _chain_border_solve_recomputed(D, Y, states, klass, is_ct, info_kn, info_nn, steps, pos, vel, acc, w):
+    """``Y <- L^-T Y`` with ``M_k`` recomputed."""
+    n, s, nb = D.shape[0], D.shape[1], Y.shape[2]
+    mt = np.empty((s, s))
+    jac = np.empty((s, s))
+    lf = np.empty((s, s))
+    for k in range(n - 1, -1, -1):
+        if k < n - 1:
+            _coupling_transpose(D, k, states, klass, is_ct, info_kn, info_nn, steps, pos, vel, acc, w, jac, lf, mt)
+            yk, yn = Y[k], Y[k + 1]
+            for i in range(s):
+                for c in range(nb):
+                    t = 0.0
+                    for l in range(s):
+                        t += mt[i, l] * yn[l, c]
+                    yk[i, c] -= t
+        _backward(D[k], Y[k])
+
+
+@njit(cache=True)
+def _chain_solve_columns_recomputed(D, Z, states, klass, is_ct, info_kn, info_nn, steps, pos, vel, acc, w):
+    """``Z <- A^-1 Z`` with ``M_k`` recomputed."""
+    n, s, m = Z.shape
+    mt = np.empty((s, s))
+    jac = np.empty((s, s))
+    lf = np.empty((s, s))
+    for k in range(n):
+        if k > 0:
+            _coupling_transpose(D, k - 1, states, klass, is_ct, info_kn, info_nn, steps, pos, vel, acc, w, jac, lf,
+                                mt)
+            zk, zp = Z[k], Z[k - 1]
+            for i in range(s):
+                for c in range(m):
+                    t = 0.0
+                    for l in range(s):
+                        t += mt[l, i] * zp[l, c]  # M_{k-1} = mt^T
+                    zk[i, c] -= t
+        _forward(D[k], Z[k])
+    _chain_border_solve_recomputed(D, Z, states, klass, is_ct, info_kn, info_nn, steps, pos, vel, acc, w)
+
+
+@njit(cache=True)
+def _chain_marginals_recomputed(D, X, border_covariance, index, out, states, klass, is_ct, info_kn, info_nn, steps,
+                                pos, vel, acc, w):
+    """:func:`lt_graph.graph.arrow._chain_marginals` with ``M_k`` recomputed."""
+    n, s, nb = D.shape[0], D.shape[1], X.shape[2]
+    m = index.shape[0]
+    nxt = np.zeros((s, s))
+    sigma = np.zeros((s, s))
+    z = np.empty((s, s))
+    t = np.empty((s, s))
+    u = np.empty((s, s))
+    mt = np.empty((s, s))
+    jac = np.empty((s, s))
+    lf = np.empty((s, s))
+    xs = np.empty((m, nb))
+    for k in range(n - 1, -1, -1):
+        for i in range(s):
+            for j in range(s):
+                z[i, j] = 1.0 if i == j else 0.0
+        _forward(D[k], z)
+        for i in range(s):
+            for j in range(i + 1):
+                a = 0.0
+                for l in range(i, s):
+                    a += z[l, i] * z[l, j]
+                sigma[i, j] = a
+        if k < n - 1:
+            _coupling_transpose(D, k, states, klass, is_ct, info_kn, info_nn, steps, pos, vel, acc, w, jac, lf, mt)
+            for i in range(s):  # T = M_k Z_k = mt^T Z_k
+                for j in range(s):
+                    a = 0.0
+                    for l in range(j, s):
+                        a += mt[l, i] * z[l, j]
+                    t[i, j] = a
+            for i in range(s):
+                for j in range(s):
+                    a = 0.0
+                    for l in range(s):
+                        a += nxt[i, l] * t[l, j]
+                    u[i, j] = a
+            for i in range(s):
+                for j in range(i + 1):
+                    a = 0.0
+                    for l in range(s):
+                        a += t[l, i] * u[l, j]
+                    sigma[i, j] += a
+        for i in range(s):
+            for j in range(i):
+                sigma[j, i] = sigma[i, j]
+        for i in range(s):
+            for j in range(s):
+                nxt[i, j] = sigma[i, j]
+        xk = X[k]
+        for a in range(m):
+            for c in range(nb):
+                v = 0.0
+                for d in range(nb):
+                    v += xk[index[a], d] * border_covariance[d, c]
+                xs[a, c] = v
+        for a in range(m):
+            for b in range(m):
+                v = sigma[index[a], index[b]]
+                for c in range(nb):
+                    v += xs[a, c] * xk[index[b], c]
+                out[k, a, b] = v
+
+
+class MotionCoupling:
+    """The chain's ``M_k`` blocks by recomputation from the motion intervals at the linearisation point, for an
+    :class:`ArrowSystem` whose ``chain_next`` is not stored (long logs: it would be 800 bytes an epoch).  Only
+    motion factors may couple epochs then (:attr:`BatchProblem.store_coupling` checks it)."""
+
+    def __init__(self, states: np.ndarray, motion: tuple):
+        klass, is_ct, _, _, _, info_nn, info_kn, steps = motion
+        self.args = (states, klass, is_ct, info_kn, info_nn, steps, *_CT_INDEX)
+
+    def back_chain(self, system, y, border_delta, out) -> float:
+        return _back_chain_recomputed(system.chain_diagonal, system.chain_border, y, border_delta, out, *self.args)
+
+    def border_solve(self, system) -> None:
+        _chain_border_solve_recomputed(system.chain_diagonal, system.chain_border, *self.args)
+
+    def solve_columns(self, system, columns) -> None:
+        _chain_solve_columns_recomputed(system.chain_diagonal, columns, *self.args)
+
+    def marginals(self, system, border_covariance, index, out) -> None:
+        _chain_marginals_recomputed(system.chain_diagonal, system.chain_border, border_covariance, index, out,
+                                    *self.args)
 
 
 # ----------------------------------------------------------------------------------------- problem data
@@ -954,7 +1148,8 @@ class BatchProblem:
         linearised error at zero (``0.5 |b|^2``).  ``reuse``: into the problem's one workspace (the solver's
         loop: no new allocation per iteration; a previous workspace system is overwritten).
         ``measurement_only``: without the priors (the observability's Jacobian)."""
-        if reuse and self._workspace is not None:
+        n = len(self.epoch_keys)
+        if reuse and self._workspace is not None and self._workspace.chain_next.shape[0] == max(n - 1, 0):
             system = self._workspace
             system.clear()
         else:
@@ -964,14 +1159,32 @@ class BatchProblem:
         _, linear = self._run(values, system, measurement_only)
         return system, linear
 
-    def linearize_factored(self, values: BatchValues, lam: float) -> tuple[ArrowSystem, float]:
+    STORE_COUPLING_BYTES = 1 << 30  # keep the chain's M_k blocks (800 B an epoch) up to this size
+
+    @property
+    def store_coupling(self) -> bool:
+        """Whether the fused pass keeps the chain's ``M_k`` blocks (fast backward passes) or the backward passes
+        recompute them from the motion intervals (:class:`MotionCoupling`: 800 bytes an epoch less, for long logs).
+        Recomputing needs every coupling of two epochs to be a motion interval (no GTSAM factor on two)."""
+        if self._chain is None:
+            return True
+        pairs = any(sum(role == "e" for role, _ in roles) > 1 for roles in self._other_layout)
+        return pairs or len(self.epoch_keys) * DIMENSION * DIMENSION * 8 <= self.STORE_COUPLING_BYTES
+
+    def linearize_factored(self, values: BatchValues, lam: float, measurement_only: bool = False,
+                           hessian_diagonal: np.ndarray | None = None) -> tuple[ArrowSystem, float]:
         """:meth:`linearize` then the chain's factorisation with ``lam``, fused into one pass over the epochs
         (:func:`_linearize_factor_chain`), into the workspace; ``(system, linearised error at zero)`` ready for
-        :meth:`ArrowSystem.solve` with the same ``lam``.  Raises :class:`NotPositiveDefinite`."""
+        :meth:`ArrowSystem.solve` with the same ``lam``.  Raises :class:`NotPositiveDefinite`.
+        ``measurement_only``: without the priors; ``hessian_diagonal`` (N, 10): receives the chain's diagonal of
+        ``H`` before the factorisation (the observability's column norms)."""
         n = len(self.epoch_keys)
-        if self._workspace is None:
-            self._workspace = ArrowSystem.zeros(n, DIMENSION, len(self.point_index), 3, self.border_dim)
+        if self._workspace is None or (self._workspace.chain_next.shape[0] == 0) == (n > 1 and self.store_coupling):
+            self._workspace = ArrowSystem.zeros(n, DIMENSION, len(self.point_index), 3, self.border_dim,
+                                                store_next=self.store_coupling)
         system = self._workspace
+        system.coupling = None if system.chain_next.shape[0] == max(n - 1, 0) else \
+            MotionCoupling(values.states, self._motion)
         for a in (system.point_diagonal, system.point_border, system.point_gradient, system.border,
                   system.border_gradient):
             a.fill(0.0)
@@ -983,7 +1196,7 @@ class BatchProblem:
                 system.chain_diagonal[k] = 0.0
                 system.chain_border[k] = 0.0
                 system.chain_gradient[k] = 0.0
-                if k < n - 1:
+                if k < system.chain_next.shape[0]:
                     system.chain_next[k] = 0.0
         else:
             for a in (system.chain_diagonal, system.chain_next, system.chain_border, system.chain_gradient):
@@ -992,7 +1205,7 @@ class BatchProblem:
         if self.other.size():
             gvalues = self._other_values(values)
             error += self.other.error(gvalues)
-            linear += self._scatter_other(gvalues, system)
+            linear += self._scatter_other(gvalues, system, self.n_prior_factors if measurement_only else 0)
         for group in self.groups:
             if group.is_state and chain_done:
                 continue
@@ -1028,7 +1241,8 @@ class BatchProblem:
             np.array([p[1] for p in poses]).reshape(-1, 3), np.array([v[0] for v in scalars], float),
             np.array([v[1] for v in scalars], float), c["cols"], self.robust_code, self.robust_k, c["has_extra"],
             float(lam), system.chain_diagonal, system.chain_next, system.chain_border, system.chain_gradient,
-            system.border, system.border_gradient, system.chain_schur, system.chain_rhs)
+            system.border, system.border_gradient, system.chain_schur, system.chain_rhs,
+            hessian_diagonal if hessian_diagonal is not None else _NO_DIAGONAL)
         system.chain_factored = True
         system.factored_lambda = float(lam)
         if bad >= 0:
@@ -1166,6 +1380,7 @@ class BatchProblem:
 
 
 _EMPTY = ArrowSystem.zeros(0, DIMENSION, 0, 3, 0)
+_NO_DIAGONAL = np.zeros((0, DIMENSION))
 _NO_MOTION = (np.zeros(0, np.int64), np.zeros(0, bool), *(np.zeros((0, DIMENSION, DIMENSION)),) * 5, np.zeros(0))
 
 

@@ -30,6 +30,7 @@ from lt_graph.models.motion import ct_jacobian_into
 from ..types import Scene
 from .arrow import (_chain_border_solve, _chain_solve_columns, _factor_chain, _factor_points, _point_border_solve,
                     _point_solve_columns)
+from .arrow import NotPositiveDefinite
 from .batched import _CT_INDEX, BatchProblem, BatchValues, _reading_row, _robust
 from .build import ModelGraph
 from .model_observability import _named_maps, gauge_directions
@@ -225,34 +226,38 @@ def observability_batched(problem: BatchProblem, values: BatchValues, scene: Sce
 
     from .observability import ZERO_RELATIVE
 
-    system, _ = problem.linearize(values, reuse=True, measurement_only=True)
+    notes: list[str] = []
+    fused = _fused_nuisance(problem, values)  # the common case: the fused pass, no Hessian kept
+    if fused is not None:
+        system, chain_diagonal, point_diagonal = fused
+    else:
+        system, _ = problem.linearize(values, reuse=True, measurement_only=True)
+        chain_diagonal = np.einsum("nii->ni", system.chain_diagonal).copy()  # kept for the ridge below
+        point_diagonal = np.einsum("nii->ni", system.point_diagonal).copy()
     norms = np.sqrt(np.clip(np.einsum("ij,ij->j", transform, system.border @ transform), 0.0, None))
-    all_norms = [norms, np.sqrt(np.abs(np.einsum("nii->ni", system.chain_diagonal))).ravel(),
-                 np.sqrt(np.abs(np.einsum("nii->ni", system.point_diagonal))).ravel()]
-    top = max((a.max() for a in all_norms if a.size), default=0.0)
+    top = np.sqrt(max(np.abs(chain_diagonal).max(initial=0.0), np.abs(point_diagonal).max(initial=0.0),
+                      norms.max(initial=0.0) ** 2))
     norms = np.where(norms > ZERO_RELATIVE * top, norms, 0.0)
     scale = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 0.0)
-    notes: list[str] = []
-    chain_norms = np.sqrt(np.abs(np.einsum("nii->ni", system.chain_diagonal)))
-    point_norms = np.sqrt(np.abs(np.einsum("nii->ni", system.point_diagonal)))
-    zero_chain = chain_norms == 0.0  # touched by nothing (a weak column is information: see analyse)
-    zero_points = point_norms == 0.0
-    if zero_chain.any() or zero_points.any():
-        notes.append(f"{int(zero_chain.sum() + zero_points.sum())} state or point components are touched by no "
-                     "measurement")
-        for k, i in zip(*np.nonzero(zero_chain)):
-            system.chain_diagonal[k, i, i] += 1.0
-        for j, i in zip(*np.nonzero(zero_points)):
-            system.point_diagonal[j, i, i] += 1.0
-    diagonal = (np.einsum("nii->ni", system.chain_diagonal).copy(), np.einsum("nii->ni", system.point_diagonal).copy())
-    if not _eliminate_nuisance(system):
-        notes.append("the states or points are not all determined by the data even with every parameter known")
-        system, _ = problem.linearize(values, reuse=True, measurement_only=True)
-        for d, target in zip(diagonal, (system.chain_diagonal, system.point_diagonal)):
-            idx = np.arange(d.shape[1])
-            target[:, idx, idx] = d * (1.0 + 1e-12) + 1e-12 * (d == 0)
+    if fused is None:
+        zero_chain = chain_diagonal == 0.0  # touched by nothing (a weak column is information: see analyse)
+        zero_points = point_diagonal == 0.0
+        if zero_chain.any() or zero_points.any():
+            notes.append(f"{int(zero_chain.sum() + zero_points.sum())} state or point components are touched by no "
+                         "measurement")
+            for k, i in zip(*np.nonzero(zero_chain)):
+                system.chain_diagonal[k, i, i] += 1.0
+            for j, i in zip(*np.nonzero(zero_points)):
+                system.point_diagonal[j, i, i] += 1.0
+        diagonal = (chain_diagonal + zero_chain, point_diagonal + zero_points)
         if not _eliminate_nuisance(system):
-            raise ArithmeticError("observability: the nuisance block stays singular with a ridge")
+            notes.append("the states or points are not all determined by the data even with every parameter known")
+            system, _ = problem.linearize(values, reuse=True, measurement_only=True)
+            for d, target in zip(diagonal, (system.chain_diagonal, system.point_diagonal)):
+                idx = np.arange(d.shape[1])
+                target[:, idx, idx] = d * (1.0 + 1e-12) + 1e-12 * (d == 0)
+            if not _eliminate_nuisance(system):
+                raise ArithmeticError("observability: the nuisance block stays singular with a ridge")
     _refine(problem, values, system)
     r_tangent = _reduced_r(problem, values, system)
     reduced = r_tangent @ (transform * scale[None, :])
@@ -260,6 +265,33 @@ def observability_batched(problem: BatchProblem, values: BatchValues, scene: Sce
         reduced = np.linalg.qr(reduced, mode="r")
     return analyse_reduced(reduced, tuple(names), norms, notes,
                            gauges=lambda: gauge_directions(model, values.border, scene, named))
+
+
+def _fused_nuisance(problem: BatchProblem, values: BatchValues):
+    """The nuisance eliminated by the fused pass (measurement rows only, lambda 0): ``(system, chain diagonal of
+    H, point diagonal of H)`` with ``chain_border``, ``point_border`` holding ``X``; None when a state or point
+    component is touched by nothing or a pivot fails (the caller's general path handles those)."""
+    n = len(problem.epoch_keys)
+    if problem._chain is None or n == 0:
+        return None
+    chain_diagonal = np.empty((n, DIMENSION))
+    try:
+        system, _ = problem.linearize_factored(values, 0.0, measurement_only=True, hessian_diagonal=chain_diagonal)
+    except NotPositiveDefinite:
+        return None
+    point_diagonal = np.einsum("nii->ni", system.point_diagonal).copy()
+    if (chain_diagonal == 0.0).any() or (point_diagonal == 0.0).any():
+        return None
+    if system.coupling is not None:
+        system.coupling.border_solve(system)
+    else:
+        _chain_border_solve(system.chain_diagonal, system.chain_next, system.chain_border)
+    if len(system.point_diagonal):
+        if _factor_points(system.point_diagonal, system.point_border, np.zeros_like(system.point_gradient),
+                          0.0) >= 0:
+            return None
+        _point_border_solve(system.point_diagonal, system.point_border)
+    return system, chain_diagonal, point_diagonal
 
 
 def _eliminate_nuisance(system) -> bool:
@@ -314,7 +346,10 @@ def _refine(problem: BatchProblem, values: BatchValues, system) -> None:
                 elif role == "p":
                     acc_points[index] += a.T @ row
     if len(x_chain):
-        _chain_solve_columns(system.chain_diagonal, system.chain_next, acc_chain)
+        if system.coupling is not None:
+            system.coupling.solve_columns(system, acc_chain)
+        else:
+            _chain_solve_columns(system.chain_diagonal, system.chain_next, acc_chain)
         x_chain += acc_chain
     if len(x_points):
         _point_solve_columns(system.point_diagonal, acc_points)

@@ -110,6 +110,8 @@ def smooth_batched(log: Log, scene: Scene, options):
             result = optimize_batched(problem, result.values, params)
             solves.append(result)
     values: BatchValues = result.values
+    for solve in solves:  # one copy of the variables (a solve's own buffers would be a state array each)
+        solve.values = values
     seconds["solve"] = time.perf_counter() - start
 
     start = time.perf_counter()

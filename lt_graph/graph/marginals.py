@@ -163,6 +163,7 @@ class StructuredMarginals:
                  point_covariances: np.ndarray, border_keys: Sequence[int], border_dims: Sequence[int],
                  border_covariance: np.ndarray):
         self._epoch_keys = np.asarray(epoch_keys, dtype=np.uint64)  # sorted: K.state(k) in k order (no dict)
+        self._source_keys = epoch_keys
         self._positions = epoch_positions
         self._point = {int(k): i for i, k in enumerate(point_keys)}
         self._points = point_covariances
@@ -186,6 +187,9 @@ class StructuredMarginals:
 
     def position_covariances(self, keys: Sequence[int], state_model=None) -> np.ndarray:
         """(len(keys), 3, 3) for epoch keys (their position block) or point keys."""
+        if len(keys) == len(self._epoch_keys) and (keys is self._source_keys or
+                                                   np.array_equal(np.asarray(keys, np.uint64), self._epoch_keys)):
+            return self._positions  # every epoch in order: the array itself, not a copy
         wanted = np.asarray([int(k) for k in keys], dtype=np.uint64)
         index = np.searchsorted(self._epoch_keys, wanted)
         inside = index < len(self._epoch_keys)

@@ -317,3 +317,30 @@ def test_the_fused_pass_equals_linearising_then_factorising(robust):
     a, b = np.concatenate([x.ravel() for x in got]), np.concatenate([x.ravel() for x in expected])
     assert np.max(np.abs(a - b) / sigma) < bound
     assert fused.gradient_step == pytest.approx(step, rel=bound)
+
+
+def test_recomputing_the_chain_coupling_equals_storing_it(monkeypatch):
+    """A long log's fused pass keeps no M_k blocks (800 bytes an epoch): the backward passes recompute them from
+    the motion intervals.  Solve and marginals are the stored blocks' to round-off."""
+    problem, _, values, _ = _pair(consistent=True)
+    lam = 1e-4
+    stored, _ = problem.linearize_factored(values, lam)
+    assert stored.coupling is None and stored.chain_next.shape[0] == len(problem.epoch_keys) - 1
+    expected = [a.copy() for a in stored.solve(lam, in_place=True)]
+    stored_step = stored.gradient_step
+    expected_marginals = structured_marginals(problem, values)
+
+    monkeypatch.setattr(BatchProblem, "STORE_COUPLING_BYTES", 0)
+    assert not problem.store_coupling
+    recomputed, _ = problem.linearize_factored(values, lam)
+    assert recomputed.coupling is not None and recomputed.chain_next.shape[0] == 0
+    got = recomputed.solve(lam, in_place=True)
+    for a, b in zip(got, expected):
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-14 * np.abs(b).max())
+    assert recomputed.gradient_step == pytest.approx(stored_step, rel=1e-12)
+    marginals = structured_marginals(problem, values)
+    keys = problem.epoch_keys
+    assert np.allclose(marginals.position_covariances(keys), expected_marginals.position_covariances(keys),
+                       rtol=1e-10, atol=0.0)
+    joint, want = marginals.joint(problem.border_keys).matrix, expected_marginals.joint(problem.border_keys).matrix
+    assert np.allclose(joint, want, rtol=1e-10, atol=1e-14 * np.abs(want).max())

@@ -96,3 +96,21 @@ def test_robust_loss_and_gap_epochs_equal_the_gtsam_engine():
     log.range_m[100] += 0.01  # a 10 mm blunder
     a, _ = _compare(log, data.scene, robust="huber", gap_epoch_s=0.01)
     assert len(a.path.time_s) > len(np.unique(log.time_s))
+
+
+def test_a_long_log_without_stored_coupling_gives_the_same_results(monkeypatch):
+    """Above ``BatchProblem.STORE_COUPLING_BYTES`` the chain's M_k blocks are recomputed, not kept (long logs):
+    path, sigmas, parameters and observability as with them (here forced on a short log)."""
+    from lt_graph.graph.batched import BatchProblem
+
+    data = load_dataset(DATASETS / "cube")
+    log = _slice(data.log, 2.0)
+    kept = smooth(log, data.scene, SmootherOptions(progress=False))
+    monkeypatch.setattr(BatchProblem, "STORE_COUPLING_BYTES", 0)
+    recomputed = smooth(log, data.scene, SmootherOptions(progress=False))
+    sigma = np.sqrt(np.einsum("nii->ni", kept.path.covariance_m2))
+    assert np.max(np.abs(recomputed.path.position_m - kept.path.position_m) / sigma) < 1e-9
+    assert np.max(np.abs(np.sqrt(np.einsum("nii->ni", recomputed.path.covariance_m2)) / sigma - 1)) < 1e-9
+    for a, b in zip(recomputed.parameters.parameters, kept.parameters.parameters):
+        assert np.max(np.abs(np.asarray(a.value) - np.asarray(b.value)) / np.asarray(b.sigma)) < 1e-9
+    assert np.allclose(recomputed.observability.singular_values, kept.observability.singular_values, rtol=1e-9)
