@@ -10,10 +10,22 @@ mirror parameters and the three planes.  Both start from the scene's values and
   x_scale="jac")`` with the analytic sparse Jacobian, ftol = xtol = gtol = 1e-15, LSMR subproblems
   at 1e-15, then up to 4 Gauss-Newton steps (TRF stops where its cost ratios are rounding);
   "iterations" is nfev / njev + Gauss-Newton steps.
-* **ours**: :func:`lt_graph.graph.build.build` + :func:`lt_graph.graph.solver.optimize`
+* **ours LM** (the GTSAM engine): :func:`lt_graph.graph.build.build` + :func:`lt_graph.graph.solver.optimize`
   (relative_error_tol 1e-14, absolute_error_tol 1e-20); "iterations" is outer / inner.  At these
   tolerances the last inner iterations raise lambda to its bound (no decrease is measurable below
   the cost's rounding); the row "default tol" is GTSAM's defaults (1e-5).
+* **ours batched**: the same problem and Levenberg-Marquardt rules on the batched engine
+  (:class:`lt_graph.graph.batched_calibration.CalibrationProblem`: each tracker's gimbal-mirror readings
+  evaluated by one vectorised call of the model, solved through the points-and-border elimination;
+  :func:`~lt_graph.graph.batched_calibration.optimize_calibration`); setup includes the initial points as
+  the others' do; the covariance is the points' and the border's from the same elimination
+  (:meth:`~lt_graph.graph.batched_calibration.CalibrationProblem.marginals`), its "cov diff" over the
+  instrument unknowns and planes (the border block: no point-point cross-covariances are formed).
+* **calibrate()**: the whole :func:`lt_graph.graph.calibration.calibrate` (default options, batched engine:
+  initial points, the solve, the re-solve with the readings' noise at the solution, marginals, named
+  parameters, observability, residuals) in the "solve s" column, its iterations and final cost those of the
+  re-solve: that is another cost (the readings' noise ``J S J^T`` at the solution, not at the scene's
+  guesses), so its "param diff" against scipy is that of a different estimate, not a disagreement.
 
 Setup is ``ReferenceProblem`` / ``build`` (including the initial points); the covariance is
 ``(J^T J)^-1`` by QR of scipy's Jacobian / ``Marginals(...).joint`` of every unknown.  Times are
@@ -21,10 +33,11 @@ the best of 3; the last two columns compare each size's two solutions (max |a - 
 over every quantity in SI, and the correlation-scaled relative Frobenius difference of the
 covariances, the graph's mapped from its tangent spaces).
 
-Where the time goes: our iterations are dominated by the gimbal-mirror model, called once per
-reading factor from Python (``_geometry``, scalar numpy), where the reference evaluates it
-vectorised per tracker; at the tight tolerances the lambda-bound tail described above adds inner
-iterations that change nothing.  The dense QR of the covariance depends strongly on the number
+Where the time goes: the GTSAM engine's iterations are dominated by the gimbal-mirror model, called once
+per reading factor from Python (``_geometry``, scalar numpy), where the reference and the batched engine
+evaluate it vectorised per tracker; at the tight tolerances the lambda-bound tail described above adds
+inner iterations that change nothing (the batched engine keeps the linearisation of a rejected step's
+values, so its tail costs one factorisation per inner iteration).  The dense QR of the covariance depends strongly on the number
 of OpenBLAS threads on a loaded machine: ``OPENBLAS_NUM_THREADS=1`` keeps it steady.  Figures from
 earlier development: ``docs/history.md``; current ones: ``docs/benchmarks.md``.
 """
@@ -36,7 +49,9 @@ import time
 import numpy as np
 
 from lt_graph.graph import keys as K
+from lt_graph.graph.batched_calibration import CalibrationProblem, optimize_calibration
 from lt_graph.graph.build import build
+from lt_graph.graph.calibration import CalibrationOptions, calibrate
 from lt_graph.graph.marginals import Marginals
 from lt_graph.graph.reference_least_squares import Calibration, ReferenceProblem, covariance, solve
 from lt_graph.graph.initial_points import initial_points
@@ -137,7 +152,33 @@ def run(quick: bool = False) -> None:
         rows.append(size + ["ours LM, default tol", "", t_default,
                             f"{default.iterations}/{default.inner_iterations}", f"{default.error:.10f}", "",
                             f"{default_diff:.1e}", ""])
-        print(f"  {per_plane} points per plane: scipy {t_ref:.2f} s, ours {t_ours:.2f} s", flush=True)
+
+        t_batch_setup, batch = _best(lambda: CalibrationProblem(log, scene, initial_points(log, scene)))
+        t_batch, batched = _best(lambda: optimize_calibration(batch, batch.initial, PARAMS))
+        t_batch_cov, marginals = _best(lambda: batch.marginals(batched.values))
+        batch_values = batch.gtsam_values(batched.values)
+        x_batch = _graph_chart(problem, scene, batch_values)
+        bases = {b.index: batch_values.atOrientedPlane3(K.plane(b.index)).normal().basis()
+                 for b in problem.blocks if b.kind == "plane"}
+        border = [b for b in problem.blocks if b.kind != "point"]
+        columns = np.concatenate([np.arange(b.columns.start, b.columns.stop) for b in border])
+        chart = problem.chart_from_tangent(x_batch, bases)[np.ix_(columns, columns)]
+        ours_border = chart @ marginals.joint([KEY_OF[b.kind](b.index) for b in border]).matrix @ chart.T
+        theirs_border = theirs[np.ix_(columns, columns)] / np.outer(d[columns], d[columns])
+        batch_cov_diff = np.linalg.norm(ours_border / np.outer(d[columns], d[columns]) - theirs_border) / \
+            np.linalg.norm(theirs_border)
+        rows.append(size + ["ours batched", t_batch_setup, t_batch, f"{batched.iterations}/{batched.inner_iterations}",
+                            f"{batched.error:.10f}", t_batch_cov,
+                            f"{_named_difference(problem, x_batch, reference.x):.1e}", f"{batch_cov_diff:.1e}"])
+        options = CalibrationOptions(progress=False)
+        t_calibrate, calibrated = _best(lambda: calibrate(log, scene, options))
+        x_calibrated = _graph_chart(problem, scene, calibrated.values)
+        rows.append(size + ["calibrate(), batched", "", t_calibrate, "+".join(str(s.iterations)
+                                                                      for s in calibrated.stages[:-1]),
+                            f"{calibrated.stages[-2].error:.10f}", "",
+                            f"{_named_difference(problem, x_calibrated, reference.x):.1e}", ""])
+        print(f"  {per_plane} points per plane: scipy {t_ref:.2f} s, ours (GTSAM) {t_ours:.2f} s, ours batched "
+              f"{t_batch:.3f} s, calibrate() {t_calibrate:.3f} s", flush=True)
     note(f"multibeam calibration (seed {SEED}), 3 gimbal-mirror trackers, 3 free planes; best of {REPEAT}")
     print_table(["pts/plane", "unknowns", "residuals", "solver", "setup s", "solve s", "iterations", "final cost",
                  "cov s", "param diff", "cov diff"], rows)

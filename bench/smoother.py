@@ -1,4 +1,4 @@
-"""Joint batch smoother at 25,000, 50,000 and 100,000 readings (goals: 100 k in <= 120 s, linear growth).
+"""Joint batch smoother at 25,000, 50,000 and 100,000 readings (goals: 100 k in <= 10 s, linear growth).
 
 One tracker at 1 kHz on the cube path, run three times round (``simulate cube`` with
 ``laps=3``), cut to N readings.  The whole job is timed: IMM front end, graph build,
@@ -39,5 +39,5 @@ def run(quick: bool = False) -> None:
     note("one tracker at 1 kHz, cube path x3; smoother = IMM + build + LM (viterbi) + all marginals")
     print_table(["readings", "smoother s", "IMM alone s", "filter", "build", "solve", "marginals", "rmse um"], rows)
     growth = [rows[i + 1][1] / rows[i][1] for i in range(len(rows) - 1)]
-    note(f"goal: 100,000 readings <= 120 s: measured {rows[-1][1]:.1f} s for {rows[-1][0]:,}; "
+    note(f"goal: 100,000 readings <= 10 s (the batched engine; bench/scale.py sets it beside the GTSAM engine): measured {rows[-1][1]:.1f} s for {rows[-1][0]:,}; "
           f"time x per doubling: {', '.join(f'{g:.2f}' for g in growth)} (linear: 2.0)")

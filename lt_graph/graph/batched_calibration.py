@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import gtsam
 import numpy as np
-import scipy.linalg
+from numba import njit
 
 from factors.plane import plane_from_scene, scene_from_plane
 
@@ -83,6 +83,43 @@ def sqrt_informations(covariances: np.ndarray) -> np.ndarray:
     return np.swapaxes(lower, 1, 2) / scale[:, None, :]
 
 
+@njit(cache=True)
+def _householder_r(a):
+    """The ``R`` (n, n) of a Householder QR of ``a`` (m, n), m >= n, overwriting ``a``: compiled loops, as
+    LAPACK's ``geqrf`` up to the signs of R's rows (the singular values are R's).  A matrix of a few tens of
+    columns: a threaded LAPACK call costs more than the arithmetic, and much more on a loaded machine."""
+    m, n = a.shape
+    v = np.empty(m)
+    for k in range(n):
+        norm = 0.0
+        for i in range(k, m):
+            norm += a[i, k] * a[i, k]
+        norm = np.sqrt(norm)
+        if norm == 0.0:
+            continue
+        alpha = -norm if a[k, k] >= 0.0 else norm
+        for i in range(k, m):
+            v[i] = a[i, k]
+        v[k] -= alpha
+        vv = 0.0
+        for i in range(k, m):
+            vv += v[i] * v[i]
+        if vv == 0.0:
+            continue
+        for j in range(k, n):
+            dot = 0.0
+            for i in range(k, m):
+                dot += v[i] * a[i, j]
+            f = 2.0 * dot / vv
+            for i in range(k, m):
+                a[i, j] -= f * v[i]
+    r = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            r[i, j] = a[i, j]
+    return r
+
+
 def _skew_rows(v: np.ndarray) -> np.ndarray:
     """``[v]x`` (n, 3, 3) of rows v (n, 3)."""
     out = np.zeros(v.shape[:-1] + (3, 3))
@@ -96,7 +133,7 @@ class GimbalGroup:
     (``cols[slot]``, -1 for a constant), its constants, and the rows' whitening (``(n, 3, 3)`` upper-triangular
     square-root information with angles; ``(n,)`` inverse sigmas of the distance alone)."""
 
-    def __init__(self, problem: "CalibrationProblem", setup, rows: np.ndarray, readings: np.ndarray,
+    def __init__(self, problem: CalibrationProblem, setup, rows: np.ndarray, readings: np.ndarray,
                  sigmas: np.ndarray):
         self.rows = rows
         self.target = np.array([problem.point_index[int(j)] for j in problem.log.point[rows]], np.int64)
@@ -229,7 +266,7 @@ class PlaneGroup:
     """The points on one scene plane: :func:`factors.plane.point_on_plane_factor` for all of them, ``n . p + d``
     (``OrientedPlane3``: ``d = -offset``) over the roughness, the plane an unknown (``key``) or held."""
 
-    def __init__(self, problem: "CalibrationProblem", plane_id: str, point_ids: list[int]):
+    def __init__(self, problem: CalibrationProblem, plane_id: str, point_ids: list[int]):
         spec = problem.scene.plane(plane_id)
         self.plane_id = plane_id
         self.target = np.array([problem.point_index[j] for j in point_ids], np.int64)
@@ -339,6 +376,9 @@ class CalibrationProblem:
                 roles.append(("p", point_of_key[key], 3) if key in point_of_key else
                              ("b", self.border_offsets[key], border_dim_of[key]))
             self._layout.append(roles)
+        touched = sorted({index for roles in self._layout for role, index, _ in roles if role == "p"})
+        key_of = {i: key for key, i in point_of_key.items()}
+        self._other_points = [(i, key_of[i]) for i in touched]
         self.diagonal_damping = False
         self.min_diagonal, self.max_diagonal = 1e-6, 1e32
         self._workspace: ArrowSystem | None = None
@@ -346,7 +386,7 @@ class CalibrationProblem:
         self._scale = None  # (points (P, 3), border (b,)): D^-1/2 of the last diagonally damped system
 
     # ------------------------------------------------------------------ noise
-    def with_noise_at(self, values: BatchValues) -> "CalibrationProblem":
+    def with_noise_at(self, values: BatchValues) -> CalibrationProblem:
         """The same problem with the gimbal-mirror readings' noise ``J S J^T`` at ``values``' mirror parameters and
         offsets (``build(noise_values=...)``; the priors stay the scene's)."""
         other = CalibrationProblem.__new__(CalibrationProblem)
@@ -378,9 +418,10 @@ class CalibrationProblem:
         return total
 
     def _other_values(self, values: BatchValues) -> gtsam.Values:
+        """What the GTSAM-evaluated factors read: the border and the points they touch."""
         out = gtsam.Values(values.border)
-        for j, key in self.point_keys.items():
-            out.insert(key, values.points[self.point_index[j]])
+        for i, key in self._other_points:
+            out.insert(key, values.points[i])
         return out
 
     def linearize(self, values: BatchValues, measurement_only: bool = False) -> tuple[ArrowSystem, float]:
@@ -567,7 +608,10 @@ class CalibrationProblem:
 
     def gtsam_values(self, values: BatchValues) -> gtsam.Values:
         """Every variable in one ``gtsam.Values`` (the keys of :func:`~lt_graph.graph.build.build`)."""
-        return self._other_values(values)
+        out = gtsam.Values(values.border)
+        for j, key in self.point_keys.items():
+            out.insert(key, values.points[self.point_index[j]])
+        return out
 
     def measurement_rows(self, values: BatchValues) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The whitened measurement Jacobian (priors left out) by rows: each row's point (-1: none), its point
@@ -672,7 +716,7 @@ def observability(problem: CalibrationProblem, values: BatchValues, scene: Scene
     reduced = a_parameters.copy()
     reduced[has_point] -= np.einsum("ri,rij->rj", a_points[has_point], solved[point[has_point]])
     if reduced.shape[1] and reduced.shape[0] > reduced.shape[1]:
-        reduced = scipy.linalg.qr(reduced, mode="r", check_finite=False)[0][:reduced.shape[1]]
+        reduced = _householder_r(np.ascontiguousarray(reduced))
     return analyse_reduced(reduced, tuple(names), norms, notes,
                            gauges=lambda: gauge_directions(model, values.border, scene, named))
 

@@ -32,11 +32,23 @@ Two procedures (``CalibrationOptions.procedure``):
 
 ``CalibrationOptions.measurements``: ``angles-and-distance`` (default) or ``distance``
 (the angles only place the beam on the mirror, eq. 21; Zhuang fig. 7 against fig. 8).
+
+``CalibrationOptions.engine``: ``gtsam`` solves the GTSAM graph of :func:`lt_graph.graph.build.build` (one
+``CustomFactor`` per reading) with :func:`lt_graph.graph.solver.optimize`; ``batched`` the same problem with
+each tracker's gimbal-mirror readings evaluated at once (:mod:`lt_graph.graph.batched_calibration`), the same
+Levenberg-Marquardt steps, marginals and observability from the points-and-border elimination; ``auto``
+(default) takes ``batched`` where it applies (a static log of gimbal-mirror trackers with complete readings,
+:func:`lt_graph.graph.batched_calibration.supported`).  A test holds the two engines' parameters, sigmas and
+points equal to 1e-8 of a sigma where both stop on the same step (``relative_error_tol`` 1e-9 on
+``datasets/multibeam``) and to 1e-6 at the defaults on small set-ups; at the default 1e-10 the last steps reach
+the cost's rounding, and whether one more step of ~1e-6 sigma is taken is decided by rounding (measured 1.3e-6
+sigma between the engines on ``datasets/multibeam``).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import gtsam
@@ -52,9 +64,10 @@ from ..models.instruments import GimbalMirror
 from ..models.readings import TrackerPose, instrument_of
 from ..models.trilateration import multibeam_targets
 from ..progress import stage as _stage
+from . import batched_calibration as batched
 from .build import ModelGraph, build, gimbal_noise_varies
 from .determinacy import apply_observability
-from .marginals import Marginals
+from .marginals import Marginals, StructuredMarginals
 from .model_observability import observability_of
 from .naming import named_covariance, named_parameters
 from .observability import Observability
@@ -69,6 +82,7 @@ __all__ = ["CalibrationOptions", "CalibrationResult", "calibrate", "PROCEDURES",
 PROCEDURES = ("one-shot", "two-stage")
 POOR_FIT = 3.0  # whitened residual RMS above which the result is flagged
 MEASUREMENTS = ("angles-and-distance", "distance")
+ENGINES = ("auto", "batched", "gtsam")
 
 
 @dataclass(frozen=True)
@@ -80,6 +94,7 @@ class CalibrationOptions:
     noise_passes: int = 1  # re-solves with the gimbal-mirror readings' noise at the last solution (_solve_graph)
     marginals: bool = True
     progress: bool = True
+    engine: str = "auto"  # "auto" | "batched" | "gtsam" (module docstring)
 
 
 @dataclass(frozen=True)
@@ -121,6 +136,8 @@ def calibrate(log: Log, scene: Scene, options: CalibrationOptions | None = None)
         raise ValueError(f"procedure must be one of {PROCEDURES}")
     if options.measurements not in MEASUREMENTS:
         raise ValueError(f"measurements must be one of {MEASUREMENTS}")
+    if options.engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}")
     if log.kinematic.any():
         raise ValueError("calibration takes static readings only (every row names a point)")
     run = _one_shot if options.procedure == "one-shot" else _two_stage
@@ -169,43 +186,103 @@ def _angle_points(log: Log, scene: Scene) -> dict[int, np.ndarray]:
 
 
 # ------------------------------------------------------------------------------------------------ one graph
-def _solve_graph(name: str, log: Log, scene: Scene, options: CalibrationOptions, angles: bool):
+@dataclass(eq=False)
+class Solved:
+    """A solved calibration graph on either engine: the model, every variable's value, and what :func:`_finish`
+    asks of it (marginals, whitened reading residuals, observability), each computed on request."""
+
+    model: ModelGraph
+    values: gtsam.Values
+    error: float
+    marginals: Callable[[], Marginals | StructuredMarginals]
+    whitened: Callable[[], np.ndarray]  # (n_readings, 3), as lt_graph.graph.smoother.whitened_residuals
+    observability: Callable[[Scene], Observability]
+
+
+def _engine(log: Log, scene: Scene, options: CalibrationOptions) -> str:
+    if options.engine == "auto":
+        return "batched" if batched.supported(log, scene) else "gtsam"
+    return options.engine
+
+
+def _solver_params(options: CalibrationOptions) -> SolverParams:
+    return SolverParams(max_iterations=options.max_iterations, relative_error_tol=options.relative_error_tol,
+                        absolute_error_tol=0.0, diagonal_damping=True,
+                        lambda_upper_bound=1e12)  # um-level noise: scale-free damping
+
+
+def _solve_graph(name: str, log: Log, scene: Scene, options: CalibrationOptions, angles: bool
+                 ) -> tuple[Solved, Stage]:
     """Solve; then ``noise_passes`` times again from the solution with the gimbal-mirror readings' noise
     ``J S J^T`` at its mirror parameters and offsets (``build(noise_values=)``): made at the scene's guesses
     (10 mrad off in the beam direction), it turns the 70 um angle axis of the noise into the 0.6 um
     range direction, which misweighs the readings and understates the covariance."""
     start = time.perf_counter()
     points = target_points(log, scene)
+    solve = _solve_batched if _engine(log, scene, options) == "batched" else _solve_gtsam
+    solved, iterations = solve(name, log, scene, options, angles, points)
+    return solved, Stage(name, time.perf_counter() - start, iterations, solved.error)
+
+
+def _solve_gtsam(name: str, log: Log, scene: Scene, options: CalibrationOptions, angles: bool, points):
     model = build(log, scene, initial_points=points, angles=angles)
     _say(options, f"{name}: {model.graph.size()} factors, {model.initial.size()} variables")
-    params = SolverParams(max_iterations=options.max_iterations, relative_error_tol=options.relative_error_tol,
-                          absolute_error_tol=0.0, diagonal_damping=True,
-                          lambda_upper_bound=1e12)  # um-level noise: scale-free damping
+    params = _solver_params(options)
     result: SolverResult = optimize(model.graph, model.initial, params)
     iterations = result.iterations
     for _ in range(options.noise_passes if angles and gimbal_noise_varies(model, scene) else 0):
         model = build(log, scene, initial_points=points, angles=angles, noise_values=result.values)
         result = optimize(model.graph, result.values, params)
         iterations += result.iterations
-    return model, result, Stage(name, time.perf_counter() - start, iterations, result.error)
+    values = result.values
+    return Solved(model, values, result.error, lambda: Marginals(model.graph, values),
+                  lambda: whitened_residuals(model, values, log),
+                  lambda scene_: observability_of(model, values, scene_)), iterations
 
 
-def _finish(log: Log, scene: Scene, model: ModelGraph, values: gtsam.Values, stages: list[Stage],
-            options: CalibrationOptions, warnings: list[str], replaced: ParameterSet | None = None) -> CalibrationResult:
+def _solve_batched(name: str, log: Log, scene: Scene, options: CalibrationOptions, angles: bool, points):
+    problem = batched.CalibrationProblem(log, scene, points, angles=angles)
+    _say(options, f"{name}: {len(log)} readings, {len(problem.point_index)} points, {problem.border_dim} "
+                  "instrument unknown components (batched)")
+    params = _solver_params(options)
+    result = batched.optimize_calibration(problem, problem.initial, params)
+    iterations = result.iterations
+    for _ in range(options.noise_passes if angles and gimbal_noise_varies(problem, scene) else 0):
+        problem = problem.with_noise_at(result.values)
+        result = batched.optimize_calibration(problem, result.values, params)
+        iterations += result.iterations
+    values = result.values
+    model = batched.DeferredCalibrationGraph(problem)
+    full = problem.gtsam_values(values)
+
+    def marginals():
+        found = problem.marginals(values)
+        if found is None:  # a pivot of the elimination failed: GTSAM's marginals (with their QR fallback)
+            _say(options, "marginals: the elimination met a non-positive pivot; GTSAM's marginals instead")
+            return Marginals(model.graph, full)
+        return found
+
+    return Solved(model, full, result.error, marginals, lambda: problem.whitened_residuals(values),
+                  lambda scene_: batched.observability(problem, values, scene_, model)), iterations
+
+
+def _finish(log: Log, scene: Scene, solved: Solved, stages: list[Stage], options: CalibrationOptions,
+            warnings: list[str], replaced: ParameterSet | None = None) -> CalibrationResult:
     """Marginals, named parameters, observability, residuals of the final graph."""
     start = time.perf_counter()
-    marginals = Marginals(model.graph, values) if options.marginals else None
+    model, values = solved.model, solved.values
+    marginals = solved.marginals() if options.marginals else None
     parameters = named_parameters(model, values, marginals, scene)
     names, covariance = named_covariance(model, values, marginals) if (marginals is not None and model.unknowns) \
         else ([], np.zeros((0, 0)))
     if replaced is not None:  # stage-1 quantities that stage 2 held fixed
         held = set(replaced.names())
         parameters = ParameterSet(replaced.parameters + tuple(p for p in parameters.parameters if p.name not in held))
-    whitened = whitened_residuals(model, values, log)
+    whitened = solved.whitened()
     finite = whitened[np.isfinite(whitened)]
     parameters = ParameterSet(parameters.parameters, float(np.sqrt(np.mean(finite ** 2))) if finite.size else None,
                               int(finite.size))
-    observability = observability_of(model, values, scene) if model.unknowns else None
+    observability = solved.observability(scene) if model.unknowns else None
     parameters, more = apply_observability(parameters, observability, scene)
     if parameters.rms_whitened is not None and parameters.rms_whitened > POOR_FIT:
         more.append(f"poor fit: whitened residual RMS {parameters.rms_whitened:.3g} (a local minimum from the scene's "
@@ -218,8 +295,8 @@ def _finish(log: Log, scene: Scene, model: ModelGraph, values: gtsam.Values, sta
 
 def _one_shot(log: Log, scene: Scene, options: CalibrationOptions) -> CalibrationResult:
     angles = options.measurements != "distance"
-    model, result, stage = _solve_graph("one-shot joint solve", log, scene, options, angles)
-    return _finish(log, scene, model, result.values, [stage], options, [])
+    solved, stage = _solve_graph("one-shot joint solve", log, scene, options, angles)
+    return _finish(log, scene, solved, [stage], options, [])
 
 
 # ------------------------------------------------------------------------------------------------ two stages
@@ -274,11 +351,11 @@ def _two_stage(log: Log, scene: Scene, options: CalibrationOptions) -> Calibrati
         else:
             alone, planes = tracker, scene.planes
         sub_scene = Scene((alone,), planes, None)
-        model, result, stage = _solve_graph(f"stage 1, {tracker_id} alone", _alone(log, k), sub_scene, options, True)
+        solved, stage = _solve_graph(f"stage 1, {tracker_id} alone", _alone(log, k), sub_scene, options, True)
         stages.append(stage)
-        values = result.values
+        model, values = solved.model, solved.values
         own_points[tracker_id] = {j: np.asarray(values.atPoint3(key), float) for j, key in model.point_keys.items()}
-        marginals = Marginals(model.graph, values) if options.marginals else None
+        marginals = solved.marginals() if options.marginals else None
         stage_one.append(named_parameters(model, values, marginals, sub_scene))
         spec = calibrated_scene(sub_scene, stage_one[-1]).tracker(tracker_id)
         calibrated[tracker_id] = replace(tracker, alignment=dict(spec.alignment), range_offset_m=spec.range_offset_m,
@@ -305,7 +382,7 @@ def _two_stage(log: Log, scene: Scene, options: CalibrationOptions) -> Calibrati
     second = Scene(tuple(replace(calibrated.get(t.id, t), rotation_sigma_rad=None, alignment_sigma={})
                          for t in scene.trackers), scene.planes, scene.motion)
     angles = options.measurements != "distance"
-    model, result, stage = _solve_graph("stage 2, translations and beam-length offsets", log, second, options, angles)
+    solved, stage = _solve_graph("stage 2, translations and beam-length offsets", log, second, options, angles)
     stages.append(stage)
     held = [p for ps in stage_one for p in ps.parameters if ".alignment." in p.name or p.name.endswith("rotation_rpy_deg")]
     if free_planes:  # the registered rotations: a closed-form estimate, no covariance of its own
@@ -317,8 +394,7 @@ def _two_stage(log: Log, scene: Scene, options: CalibrationOptions) -> Calibrati
                                               "fixed in stage 2; no covariance is computed for it"))
     held = ParameterSet(tuple(held))
     warnings.append("two-stage: the stage-2 sigmas are conditional on stage 1's mirror parameters and rotations")
-    out = _finish(log, second, model, result.values, stages, options, warnings, held)
-    return out
+    return _finish(log, second, solved, stages, options, warnings, held)
 
 
 # ------------------------------------------------------------------------------------------------ plane residuals
