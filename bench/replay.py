@@ -1,16 +1,24 @@
 """Fixed-lag replay: real-time factors, accuracy against the batch smoother, flat memory.
 
+Two windows behind the same replay loop: the **batched window** (``ReplayOptions(engine="batched")``, the
+default: :mod:`lt_graph.replay.batched_window`, the whole window relinearised and solved by the batched
+engine at every update) and the **ISAM2 window** (``engine="isam2"``, :mod:`lt_graph.replay.smoother`: the
+baseline, today's replay before the batched one), each row of the new one beside the baseline's row, in the
+same run, on the same log.
+
 * **Real-time factor** (log seconds per wall second, and per CPU second of the replay process: the machine
   is shared, the CPU figure is what a quiet machine would give) at lags 0.1, 0.5 and 2 s for one tracker at
   1 kHz (the cube run, twice round), and at lag 0.5 s for three trackers at 1 kHz each (the cube run read
   from three sides; the second and third tracker's poses and latencies unknowns with priors): once with a
   common trigger (one epoch per stamp, three readings), once on their own clocks (stamps 1/3 ms apart: three
-  times the epochs).  Target: >= 3x at lag 0.5 s, one tracker.
-* **Candidates** (10 s of the cube, lag 0.5 s): this window over ISAM2 against
-  ``gtsam.IncrementalFixedLagSmoother`` fed the same factors, its linearization point held.
-* **Accuracy** on ``datasets/cube``: RMSE and ANEES of replay (lag 0.5 s) and of the batch smoother; over
-  seeds (Monte Carlo, as ``scripts/smoother_montecarlo.py``): the per-epoch ANEES over the runs against its
-  95 % band ``chi2(3N) / N``.
+  times the epochs).  Targets (issue [3/5]): >= 10x at lag 0.5 s for one tracker, >= 3x for three trackers on
+  their own clocks.
+* **Candidates** (10 s of the cube, lag 0.5 s): the batched window, the window over ISAM2 and
+  ``gtsam.IncrementalFixedLagSmoother`` fed the ISAM2 window's factors, its linearization point held.
+* **Accuracy** on ``datasets/cube``: RMSE and ANEES of both replays (lag 0.5 s) and of the batch smoother, and
+  each replay's difference from the batch smoother in units of the batch's sigma (Mahalanobis distance of the
+  positions, ratio of the sigmas); over seeds (Monte Carlo, as ``scripts/smoother_montecarlo.py``, the default
+  replay): the per-epoch ANEES over the runs against its 95 % band ``chi2(3N) / N``.
 * **Memory**: peak resident size of the replay process for 1 min and 10 min of log (quick: 10 s and 60 s).
 
 Every replay runs in its own process; its peak resident size is ``VmHWM`` of ``/proc/self/status`` (not
@@ -40,8 +48,9 @@ from lt_graph.sim.readings import spherical_readings
 
 from .harness import note, print_table
 
-BASELINE = ("``gtsam.IncrementalFixedLagSmoother`` fed the same factors (candidates), the batch smoother on the same "
-            "log (accuracy)")
+BASELINE = ("the ISAM2 window (today's replay, engine='isam2') on the same log in the same run (real time, "
+            "accuracy), ``gtsam.IncrementalFixedLagSmoother`` fed the same factors (candidates), the batch smoother on "
+            "the same log (accuracy)")
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,12 +59,13 @@ import json, resource, sys, time
 import lt_graph.replay.run as run
 from lt_graph.replay import ReplayOptions, replay
 log, scene, lag, out, smoother = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4], sys.argv[5]
+engine = "batched" if smoother == "batched" else "isam2"
 if smoother == "ifls":
     from bench.replay import IFLSWindow
     run.LagSmoother = IFLSWindow
 usage = resource.getrusage(resource.RUSAGE_SELF)
 cpu0 = usage.ru_utime + usage.ru_stime
-s = replay(log, scene, lag, out, options=ReplayOptions(progress=False))
+s = replay(log, scene, lag, out, options=ReplayOptions(progress=False, engine=engine))
 usage = resource.getrusage(resource.RUSAGE_SELF)
 # the peak resident size of this program: VmHWM is per address space (ru_maxrss would keep the parent's, forked)
 peak = [int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM")][0]
@@ -64,7 +74,7 @@ print(json.dumps({"log_s": s.log_seconds, "wall_s": s.wall_seconds, "cpu_s": usa
 """
 
 
-def _replay(folder: Path, lag: float, out: Path, smoother: str = "window") -> dict:
+def _replay(folder: Path, lag: float, out: Path, smoother: str = "batched") -> dict:
     result = subprocess.run([sys.executable, "-c", _CHILD, str(folder / "log.csv"), str(folder / "scene.toml"),
                              str(lag), str(out), smoother], cwd=ROOT, capture_output=True, text=True,
                             env={**os.environ, "PYTHONPATH": str(ROOT)}, check=False)
@@ -144,10 +154,17 @@ def _inside(path, truth) -> float:
 def run(quick: bool = False) -> None:
     with tempfile.TemporaryDirectory(prefix="lt-graph-replay-") as tmp:
         tmp = Path(tmp)
+        # numba's compiled kernels into its cache first (a changed source recompiles them): not timed below
+        _replay(_three_trackers(tmp / "compile", 0.5, True), 0.1, tmp / "out-compile")
+        _replay(_cube(tmp / "compile-one", 1.0), 0.1, tmp / "out-compile-one")
         _real_time(tmp, quick)
         _candidates(tmp, quick)
         _accuracy_table(tmp, quick)
         _memory(tmp, quick)
+
+
+#: the replays measured: (label, the child's smoother argument)
+ENGINES = (("batched window", "batched"), ("ISAM2 window (baseline)", "window"))
 
 
 def _real_time(tmp: Path, quick: bool) -> None:
@@ -155,24 +172,28 @@ def _real_time(tmp: Path, quick: bool) -> None:
     one = _cube(tmp / "one", seconds)
     rows = []
     for lag in (0.1, 0.5, 2.0):
-        r = _replay(one, lag, tmp / f"out-one-{lag}")
-        rows.append(["1 tracker, 1 kHz", lag, r["epochs"], r["window"], r["log_s"] / r["wall_s"],
-                     r["log_s"] / r["cpu_s"], 1e6 * r["cpu_s"] / r["epochs"]])
+        for label, smoother in ENGINES:
+            r = _replay(one, lag, tmp / f"out-one-{lag}-{smoother}", smoother)
+            rows.append(["1 tracker, 1 kHz", label, lag, r["epochs"], r["window"], r["log_s"] / r["wall_s"],
+                         r["log_s"] / r["cpu_s"], 1e6 * r["cpu_s"] / r["epochs"]])
     three_seconds = 5.0 if quick else 20.0
     for own, label in ((False, "3 trackers, common trigger"), (True, "3 trackers, own clocks")):
         folder = _three_trackers(tmp / f"three-{own}", three_seconds, own)
-        r = _replay(folder, 0.5, tmp / f"out-three-{own}")
-        rows.append([label, 0.5, r["epochs"], r["window"], r["log_s"] / r["wall_s"], r["log_s"] / r["cpu_s"],
-                     1e6 * r["cpu_s"] / r["epochs"]])
-    note(f"real-time factor (log s per s; {seconds:g} s of the cube for one tracker, {three_seconds:g} s for three)")
-    print_table(["case", "lag s", "epochs", "max window", "x real time (wall)", "x real time (CPU)", "CPU us/epoch"],
-                rows)
+        for engine, smoother in ENGINES:
+            r = _replay(folder, 0.5, tmp / f"out-three-{own}-{smoother}", smoother)
+            rows.append([label, engine, 0.5, r["epochs"], r["window"], r["log_s"] / r["wall_s"],
+                         r["log_s"] / r["cpu_s"], 1e6 * r["cpu_s"] / r["epochs"]])
+    note(f"real-time factor (log s per s; {seconds:g} s of the cube for one tracker, {three_seconds:g} s for three; "
+         "targets: >= 10x for one tracker at lag 0.5 s, >= 3x for three trackers on their own clocks)")
+    print_table(["case", "window", "lag s", "epochs", "max window", "x real time (wall)", "x real time (CPU)",
+                 "CPU us/epoch"], rows)
 
 
 def _candidates(tmp: Path, quick: bool) -> None:
     folder = _cube(tmp / "candidates", 6.0 if quick else 10.0)
     rows = []
-    for name, label in (("window", "window over ISAM2 (this)"), ("ifls", "IncrementalFixedLagSmoother")):
+    for name, label in (("batched", "batched window (this)"), ("window", "window over ISAM2 (baseline)"),
+                        ("ifls", "IncrementalFixedLagSmoother")):
         r = _replay(folder, 0.5, tmp / f"out-{name}", name)
         error, consistency, _ = _accuracy(tmp / f"out-{name}" / "path.csv", folder / "truth.csv")
         rows.append([label, r["log_s"] / r["cpu_s"], 1e6 * r["cpu_s"] / r["epochs"], error * 1e6, consistency])
@@ -183,21 +204,46 @@ def _candidates(tmp: Path, quick: bool) -> None:
 def _accuracy_table(tmp: Path, quick: bool) -> None:
     from lt_graph.graph.smoother import SmootherOptions, smooth
     from lt_graph.io.inputs import read_inputs
-    from lt_graph.io.path import write_path
+    from lt_graph.io.path import read_path, write_path
 
     folder = _cube(tmp / "short", 8.0) if quick else ROOT / "datasets" / "cube"
-    r = _replay(folder, 0.5, tmp / "out-accuracy")
-    replay_row = _accuracy(tmp / "out-accuracy" / "path.csv", folder / "truth.csv")
     inputs = read_inputs(folder / "log.csv", folder / "scene.toml")
     write_path(tmp / "batch.csv", smooth(inputs.log, inputs.scene, SmootherOptions(progress=False)).path)
     batch_row = _accuracy(tmp / "batch.csv", folder / "truth.csv")
-    note(f"accuracy on {'8 s of the cube' if quick else 'datasets/cube'} (lag 0.5 s; NEES band: per epoch, chi2(3))")
-    print_table(["estimator", "RMSE um", "ANEES", "epochs with NEES in 95 % band"],
-                [["replay", replay_row[0] * 1e6, replay_row[1], replay_row[2]],
-                 ["batch smoother", batch_row[0] * 1e6, batch_row[1], batch_row[2]]])
-    note(f"RMSE ratio replay / batch: {replay_row[0] / batch_row[0]:.3f} (target <= 1.5); "
-          f"{r['log_s'] / r['cpu_s']:.2f}x real time (CPU)")
+    # the replay's modes are the IMM's (no Viterbi pass online): the agreement is measured against the batch
+    # smoother with the same modes
+    batch = smooth(inputs.log, inputs.scene, SmootherOptions(progress=False, strategy="imm")).path
+    write_path(tmp / "batch-imm.csv", batch)
+    imm_row = _accuracy(tmp / "batch-imm.csv", folder / "truth.csv")
+    rows, factors = [], {}
+    for label, smoother in ENGINES:
+        r = _replay(folder, 0.5, tmp / f"out-accuracy-{smoother}", smoother)
+        factors[label] = r["log_s"] / r["cpu_s"]
+        path_csv = tmp / f"out-accuracy-{smoother}" / "path.csv"
+        z, ratio = _agreement(read_path(path_csv), batch)
+        error, consistency, inside = _accuracy(path_csv, folder / "truth.csv")
+        rows.append([f"replay, {label}", error * 1e6, consistency, inside, float(np.max(z)),
+                     float(np.sqrt(np.mean(z**2))), float(ratio.min()), float(ratio.max())])
+    rows.append(["batch smoother, IMM modes", imm_row[0] * 1e6, *imm_row[1:], 0.0, 0.0, 1.0, 1.0])
+    rows.append(["batch smoother (Viterbi modes, default)", batch_row[0] * 1e6, *batch_row[1:], "", "", "", ""])
+    note(f"accuracy on {'8 s of the cube' if quick else 'datasets/cube'} (lag 0.5 s; NEES band: per epoch, chi2(3); "
+         "vs batch: each epoch's position difference from the batch smoother's with the replay's (IMM) modes, in "
+         "that smoother's sigmas (Mahalanobis), and the ratio of the position sigmas)")
+    print_table(["estimator", "RMSE um", "ANEES", "epochs with NEES in 95 % band", "vs batch: max sigma",
+                 "vs batch: rms sigma", "sigma ratio min", "sigma ratio max"], rows)
+    note("RMSE ratio replay / batch: " + ", ".join(f"{label} {row[1] / (batch_row[0] * 1e6):.3f}" for (label, _), row
+                                                  in zip(ENGINES, rows)) + " (target <= 1.5); "
+         + ", ".join(f"{label} {f:.2f}x real time (CPU)" for label, f in factors.items()))
     _monte_carlo(tmp, 3 if quick else 10, 8.0 if quick else None)
+
+
+def _agreement(path, batch) -> tuple[np.ndarray, np.ndarray]:
+    """Per epoch: the position difference from ``batch`` in the batch's sigmas (Mahalanobis) and the sigma ratio."""
+    if not np.array_equal(np.round(path.time_s, 6), np.round(batch.time_s, 6)):
+        raise RuntimeError("the replay and the batch smoother have different epochs")
+    d = path.position_m - batch.position_m
+    z = np.sqrt(np.einsum("ni,ni->n", d, np.linalg.solve(batch.covariance_m2, d[:, :, None])[:, :, 0]))
+    return z, path.sigma_m / batch.sigma_m
 
 
 def _monte_carlo(tmp: Path, runs: int, seconds: float | None) -> None:

@@ -1,8 +1,11 @@
 """Fixed-lag smoothing replayed from logs (``lt-graph replay``).
 
 The log is read as a stream, the IMM front end runs online, and the batch smoother's
-factors go into a fixed-lag window over ISAM2; each epoch is written to ``path.csv`` when it
-leaves the window, with its smoothed value and marginal covariance at that moment.
+factors go into a fixed-lag window -- the batched engine's (:mod:`.batched_window`, the
+default where it supports the log: no static points, spherical or Cartesian trackers) or one
+over ISAM2 (:mod:`.smoother`, ``ReplayOptions(engine="isam2")``); each epoch is written to
+``path.csv`` when it leaves the window, with its smoothed value and marginal covariance at that
+moment.
 
 Entry point for the CLI (``lt-graph replay LOG --scene SCENE --lag SECONDS --out DIR
 [--parameters parameters.json] [--robust LOSS] [--gap-epochs S] [--warm-up-max S]``)::
@@ -17,7 +20,8 @@ earlier figures in ``docs/history.md``).  In memory (no files): :class:`lt_graph
 Modules: :mod:`.stream` (validating survey, time-ordered blocks), :mod:`.window` (update
 batches, which epochs leave when), :mod:`.frontend` (the online IMM: initial states, modes),
 :mod:`.model` (the factors, priors from ``parameters.json``), :mod:`.memory` (rows pushed from memory), :mod:`.smoother` (the ISAM2
-window; the measured choice against IncrementalFixedLagSmoother), :mod:`.writer` (the
+window; the measured choice against IncrementalFixedLagSmoother), :mod:`.batched_window` and
+:mod:`.batched_run` (the window on the batched engine, and the loop around it), :mod:`.writer` (the
 appendable ``path.csv``), :mod:`.run` (the loop, signals, progress).
 """
 

@@ -37,7 +37,10 @@ class BatchedRun(_Run):
         moving = batch.select(batch.kinematic)
         window = self.smoother
         window.add(times, states, modes, numbers, moving, numbers.start + np.asarray(inverse, np.int64))
-        window.update()
+        # warming up, nothing leaves: the window is solved only when the warm-up is checked (rebuild_check_s), and
+        # at the end (the cost of a solve grows with the window, which grows until the unknowns settle)
+        if not self._settling or final or self.window.latest >= self._next_rebuild_check:
+            window.update()
         self._latest = max(self._latest, float(batch.time_s[-1]))
         self._max_window = max(self._max_window, window.size)
         if not self._settling:

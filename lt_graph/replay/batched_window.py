@@ -15,11 +15,18 @@ solved again at every update:
 * **Update** (:meth:`BatchedWindow.update`): Gauss-Newton on the whole window (every state and
   unknown relinearised at every iteration, warm-started: the new epochs from the IMM front end,
   the others from the previous update), until the predicted decrease ``-g^T delta / 2`` is below
-  :data:`DECREASE_TOL` (or ``max_iterations``).  The system is the arrowhead of
+  :data:`DECREASE_TOL` (or ``max_iterations``, 2 by default).  After the first pass it also stops
+  when the epochs solved before were converged (their forward-eliminated gradient's share of the
+  decrease below :data:`OLD_DECREASE_TOL`) and the new epochs' IMM guesses were good (the decrease
+  per new epoch below :data:`NEW_DECREASE_PER_EPOCH`): they are refined at the next updates, before
+  they leave.  Measured on the cube (lag 0.3 s) the path is then within 0.03 sigma of the fully
+  converged window's, with 1.35 passes per update instead of 2.  The system is the arrowhead of
   :mod:`lt_graph.graph.arrow` (chain, no points, border), factorised in the same pass that forms it.
-  A pivot that fails at ``lambda = 0`` is retried with a small damping.
+  A pivot that fails at ``lambda = 0`` is retried with a small damping.  The blocks live in two
+  sets of buffers kept from pass to pass (first touches of new memory are slow here).
 * **Leaving** (:meth:`BatchedWindow.leave`): the marginals of the leaving epochs come from the last
-  factorisation by selected inversion (:meth:`ArrowSystem.marginals`), as ISAM2's
+  factorisation by selected inversion (:meth:`ArrowSystem.marginals`' recursion in one backward pass,
+  the border's share only for the leaving epochs: :func:`_leaving_marginals`), as ISAM2's
   ``marginalCovariance`` comes from its Bayes tree at its linearisation point; the leaving epochs'
   factors (their readings, the intervals after them, the previous marginal prior) are eliminated
   into the new marginal prior on ``[first remaining state, border]`` from the same factorisation:
@@ -31,9 +38,14 @@ solved again at every update:
 
   (``J_n``, ``r_n``: the interval from epoch ``m-1`` to ``m`` on ``x_m``; ``C_leaving``, ``g_b,leaving``:
   the border blocks of the leaving readings and of the previous prior, one extra pass over those
-  rows only).  The prior keeps its linearisation point (the values of that factorisation): as in
-  ISAM2, a marginalised factor's Jacobians are frozen, which is why :mod:`.run`'s warm-up applies
-  here unchanged.
+  rows only).  The prior keeps its linearisation point (the values of that factorisation), and its
+  gradient follows the variables (``g + H dz``, ``dz`` the border's local coordinates from that point).
+  A test holds the rest's Gauss-Newton step and marginals with the prior equal to the whole window's
+  (1e-9).  :mod:`.run`'s warm-up applies unchanged; it matters less here than for the ISAM2 window, which
+  keeps the unknowns at their linearisation point: without it, T2's pose of ``datasets/twotrackers``
+  ends 7e-4 sigma from the batch smoother's here, 6.5 sigma in ISAM2 (``tests/replay/test_replay_warm_up``).
+* **Threads**: no numpy call of a size that wakes OpenBLAS' threads (they spin after each call and take
+  the other core: the replay's CPU time was 1.6x its own work before ``_half_square`` and ``_gram``).
 
 What it does not do (:func:`supported` says so; the replay then uses the ISAM2 window): static
 points, and readings of instruments whose factors are not batched (Leica-corrected, gimbal mirror).
@@ -45,14 +57,32 @@ import math
 
 import gtsam
 import numpy as np
+from numba import njit
 
 from factors.noise import sqrt_information
 from factors.switching import DIMENSION, _linear_rows, interval_covariance
 
-from ..graph.arrow import ArrowSystem, NotPositiveDefinite
-from ..graph.batched import (_CT_INDEX, _ROBUST_K, _BORDER_SLOTS, CARTESIAN, ROBUST_CODES, SPHERICAL,
-                             _accumulate_readings, _diagonal_whitening, _evaluate_motion, _linearize_factor_chain,
-                             _whitening, batched_kinds)
+from ..graph.arrow import (
+    ArrowSystem,
+    NotPositiveDefinite,
+    _backward,
+    _border_inverse,
+    _forward,
+)
+from ..graph.batched import (
+    _BORDER_SLOTS,
+    _CT_INDEX,
+    _ROBUST_K,
+    CARTESIAN,
+    ROBUST_CODES,
+    SPHERICAL,
+    _accumulate_readings,
+    _diagonal_whitening,
+    _evaluate_motion,
+    _linearize_factor_chain,
+    _whitening,
+    batched_kinds,
+)
 from ..graph.build import STATE_MODEL, first_state_sigmas, row_covariances
 from ..graph.marginals import JointCovariance
 from ..models.instruments import Spherical
@@ -63,10 +93,126 @@ from .smoother import SETTLED_SIGMA
 
 __all__ = ["DECREASE_TOL", "BatchedWindow", "supported"]
 
+
+@njit(cache=True)
+def _half_square(y, count):
+    """``0.5 sum_{k<count} |y_k|^2`` (compiled: numpy's dot of this size wakes OpenBLAS' threads, which then spin
+    for a while and take the other core's time: the replay's CPU time was 1.6x its own work)."""
+    acc = 0.0
+    for k in range(count):
+        for i in range(y.shape[1]):
+            acc += y[k, i] * y[k, i]
+    return 0.5 * acc
+
+
+@njit(cache=True)
+def _gram(Y, y, m, out, rhs):
+    """``out += sum_{k<m} Y_k^T Y_k``, ``rhs += sum_{k<m} Y_k^T y_k``."""
+    s, nb = Y.shape[1], Y.shape[2]
+    for k in range(m):
+        yk, vk = Y[k], y[k]
+        for a in range(nb):
+            acc = 0.0
+            for l in range(s):
+                acc += yk[l, a] * vk[l]
+            rhs[a] += acc
+            for b in range(a + 1):
+                acc = 0.0
+                for l in range(s):
+                    acc += yk[l, a] * yk[l, b]
+                out[a, b] += acc
+                if b != a:
+                    out[b, a] += acc
+
+
+@njit(cache=True)
+def _leaving_marginals(D, E, Y, border_covariance, m, index, out):
+    """:meth:`ArrowSystem.marginals`' chain part in one backward pass, kept for the ``m`` oldest epochs only:
+    ``Y <- X = A^-1 B`` (:func:`lt_graph.graph.arrow._chain_border_solve`) and the selected inversion
+    (:func:`lt_graph.graph.arrow._chain_marginals`: ``Sigma_kk = Z^T Z + T^T Sigma_{k+1} T``), the border's
+    share ``X_k S^-1 X_k^T`` only where ``k < m``: ``out[k] = Sigma_kk[index, index]``."""
+    n, s, nb = D.shape[0], D.shape[1], Y.shape[2]
+    q = index.shape[0]
+    nxt = np.zeros((s, s))
+    sigma = np.zeros((s, s))
+    z = np.empty((s, s))
+    t = np.empty((s, s))
+    u = np.empty((s, s))
+    xs = np.empty((q, nb))
+    for k in range(n - 1, -1, -1):
+        yk = Y[k]
+        if k < n - 1:
+            mk, yn = E[k], Y[k + 1]
+            for i in range(s):
+                for c in range(nb):
+                    acc = 0.0
+                    for l in range(s):
+                        acc += mk[l, i] * yn[l, c]
+                    yk[i, c] -= acc
+        _backward(D[k], yk)
+        for i in range(s):
+            for j in range(s):
+                z[i, j] = 1.0 if i == j else 0.0
+        _forward(D[k], z)
+        for i in range(s):
+            for j in range(i + 1):
+                acc = 0.0
+                for l in range(i, s):
+                    acc += z[l, i] * z[l, j]
+                sigma[i, j] = acc
+        if k < n - 1:
+            mk = E[k]
+            for i in range(s):
+                for j in range(s):
+                    acc = 0.0
+                    for l in range(j, s):
+                        acc += mk[i, l] * z[l, j]
+                    t[i, j] = acc
+            for i in range(s):
+                for j in range(s):
+                    acc = 0.0
+                    for l in range(s):
+                        acc += nxt[i, l] * t[l, j]
+                    u[i, j] = acc
+            for i in range(s):
+                for j in range(i + 1):
+                    acc = 0.0
+                    for l in range(s):
+                        acc += t[l, i] * u[l, j]
+                    sigma[i, j] += acc
+        for i in range(s):
+            for j in range(i):
+                sigma[j, i] = sigma[i, j]
+        for i in range(s):
+            for j in range(s):
+                nxt[i, j] = sigma[i, j]
+        if k < m:
+            for a in range(q):
+                for c in range(nb):
+                    acc = 0.0
+                    for d in range(nb):
+                        acc += yk[index[a], d] * border_covariance[d, c]
+                    xs[a, c] = acc
+            for a in range(q):
+                for b in range(q):
+                    acc = sigma[index[a], index[b]]
+                    for c in range(nb):
+                        acc += xs[a, c] * yk[index[b], c]
+                    out[k, a, b] = acc
+
 _POSITION = np.asarray(MODELS[STATE_MODEL].position_index, np.int64)
 #: predicted decrease of the cost (0.5 chi^2) below which an update's Gauss-Newton stops
-DECREASE_TOL = 1e-3
+DECREASE_TOL = 1e-2
+#: after the first pass of an update: the share of the predicted decrease on the epochs solved before (all but the
+#: newest of them, which the new interval touches; the chain's forward-eliminated gradient ``0.5 sum |y_k|^2``)
+#: below which the update stops there (module docstring: "Update")
+OLD_DECREASE_TOL = 1e-2
+#: ... and the first pass's predicted decrease per new epoch below which their IMM guesses count as good (measured on
+#: the cube: about 2e3 per epoch for one tracker, 7e3 for three on their own clocks, 2e5 - 1e7 where a manoeuvre
+#: starts; stopping after one pass there left epochs 0.4 sigma from the converged window's)
+NEW_DECREASE_PER_EPOCH = 3e4
 _DAMPING = (1e-9, 1e-6, 1e-3)  # lambdas tried when a pivot fails at lambda 0
+_NO_DIAGONAL = np.zeros((0, DIMENSION))  # (the kernel's optional copy of H's diagonal: not kept)
 _NO_MOTION = (np.zeros(0, np.int64), np.zeros(0, bool), *(np.zeros((0, DIMENSION, DIMENSION)),) * 5, np.zeros(0))
 
 
@@ -151,7 +297,7 @@ class BatchedWindow:
         self.nb = int(starts[-1])
         self._prior_layout = []
         for i in range(self.priors.size()):
-            self._prior_layout.append([(self.border_offsets[int(k)], dims[int(k)]) for k in self.priors.at(i).keys()])
+            self._prior_layout.append([(self.border_offsets[int(k)], dims[int(k)]) for k in self.priors.at(i).keys()])  # noqa: SIM118 (gtsam)
         self._setups = model.base.trackers
         self._groups = self._group_tables()
         self.tables = _Tables(model.motion)
@@ -169,6 +315,7 @@ class BatchedWindow:
         self.marginal: tuple[np.ndarray, np.ndarray, np.ndarray, gtsam.Values] | None = None
         self._last = None  # the last factorisation (see _solve_once)
         self._last_time: float | None = None
+        self._solved = 0
         self.updates = self.rebuilds = self.iterations = self.damped = 0
         self.settings = None
 
@@ -189,9 +336,9 @@ class BatchedWindow:
             offset_key = setup.offset_key if kind == SPHERICAL else None
             if offset_key is not None:
                 cols[7] = self.border_offsets[int(offset_key)]
-            groups.append(dict(kind=kind, fixed=fixed, pose_key=pose_key, latency_key=setup.latency_key,
-                               latency=float(setup.latency_s), offset_key=offset_key,
-                               offset=float(setup.range_offset_m), cols=cols))
+            groups.append({"kind": kind, "fixed": fixed, "pose_key": pose_key, "latency_key": setup.latency_key,
+                           "latency": float(setup.latency_s), "offset_key": offset_key,
+                           "offset": float(setup.range_offset_m), "cols": cols})
         self._kinds = np.array([g["kind"] for g in groups], np.int64)
         self._cols = np.array([g["cols"] for g in groups], np.int64).reshape(-1, _BORDER_SLOTS)
         return groups
@@ -243,6 +390,8 @@ class BatchedWindow:
                 self.klass = self.tables.compact(self.klass)[self.klass]
         if len(rows):
             self._add_rows(rows, np.asarray(row_numbers, np.int64))
+        if n_new or len(rows):
+            self._last = None  # (the last factorisation is of another window)
 
     def _add_rows(self, rows: Log, numbers: np.ndarray) -> None:
         readings = rows.readings()
@@ -324,10 +473,7 @@ class BatchedWindow:
         """One fused linearise-and-factorise pass at the current values and its step (not applied)."""
         states, border = self.states, self.border
         n, nb = len(states), self.nb
-        D = np.empty((n, DIMENSION, DIMENSION))
-        E = np.empty((max(n - 1, 0), DIMENSION, DIMENSION))
-        B = np.empty((n, DIMENSION, nb))
-        g = np.empty((n, DIMENSION))
+        D, E, B, g, y = self._workspace(n)
         C = np.zeros((nb, nb))
         gb = np.zeros(nb)
         has_extra = np.zeros(n, bool)
@@ -347,14 +493,30 @@ class BatchedWindow:
                 states, *motion, *_CT_INDEX, row_start, self.row_group, self.row_epoch - self.first, self.row_ideal,
                 self.row_present, np.arange(len(self.row_epoch), dtype=np.int64), self.row_whiten, self._kinds, rot,
                 trans, lat, off, self._cols, self.robust_code, self.robust_k, has_extra, float(lam), D, E, B, g, C,
-                gb, schur, schur_rhs)
+                gb, schur, schur_rhs, _NO_DIAGONAL)
             if bad >= 0:
                 raise NotPositiveDefinite(f"window epoch {bad}: pivot not positive")
         system = ArrowSystem(D, E, B, g, np.zeros((0, 3, 3)), np.zeros((0, 3, nb)), np.zeros((0, 3)), C, gb,
                              chain_factored=True, chain_schur=schur, chain_rhs=schur_rhs, factored_lambda=float(lam))
-        y = g.copy()  # (L^-1 (-g)): the solve overwrites it, the marginalisation needs it
+        np.copyto(y, g)  # (L^-1 (-g)): the solve overwrites it, the marginalisation needs it
         chain, _, border_delta = system.solve(float(lam), in_place=True)
         return system, y, chain, border_delta
+
+    def _workspace(self, n: int):
+        """The blocks of an ``n``-epoch window: views into buffers kept from pass to pass (first touches of new
+        memory are slow, and a pass over a warming-up window of 20,000 epochs would otherwise fault in 60 MB).
+        Two sets alternate, so that the last factorisation (kept for :meth:`leave`) survives the next pass."""
+        self._flip = 1 - getattr(self, "_flip", 0)
+        buffers = getattr(self, "_buffers", [None, None])
+        self._buffers = buffers
+        current = buffers[self._flip]
+        if current is None or len(current[0]) < n:
+            size = max(n, int(1.25 * (len(current[0]) if current is not None else 0)), 64)
+            current = (np.empty((size, DIMENSION, DIMENSION)), np.empty((size, DIMENSION, DIMENSION)),
+                       np.empty((size, DIMENSION, self.nb)), np.empty((size, DIMENSION)), np.empty((size, DIMENSION)))
+            buffers[self._flip] = current
+        D, E, B, g, y = current
+        return D[:n], E[:max(n - 1, 0)], B[:n], g[:n], y[:n]
 
     def _factorised(self):
         for lam in (0.0,) + _DAMPING:
@@ -367,11 +529,13 @@ class BatchedWindow:
             return lam, result
         raise NotPositiveDefinite("the window's system is indeterminate even damped")
 
-    def update(self) -> None:
+    def update(self, max_iterations: int | None = None) -> None:
         """Gauss-Newton on the window until the predicted decrease is below :data:`DECREASE_TOL` (module
-        docstring); the last factorisation is kept for :meth:`leave` and the unknowns' covariance."""
+        docstring), at most ``max_iterations`` (default: the window's); the last factorisation is kept for
+        :meth:`leave` and the unknowns' covariance."""
         self.updates += 1
-        for _ in range(max(1, self.max_iterations)):
+        solved = min(self._solved, self.size)  # epochs solved at an update before (the others are IMM guesses)
+        for i in range(max(1, max_iterations or self.max_iterations)):
             lam, (system, y, chain, border_delta) = self._factorised()
             states, border = self.states.copy(), gtsam.Values(self.border)
             self._last = (system, y, states, border, lam)
@@ -385,6 +549,10 @@ class BatchedWindow:
             self.iterations += 1
             if -0.5 * system.gradient_step < DECREASE_TOL:
                 break
+            if i == 0 and solved > 1 and _half_square(y, solved - 1) < OLD_DECREASE_TOL and \
+                    -0.5 * system.gradient_step < NEW_DECREASE_PER_EPOCH * max(1, self.size - solved):
+                break  # the older part was converged and the new epochs' guesses were good: they are refined later
+        self._solved = self.size
 
     # ------------------------------------------------------------------ leaving
 
@@ -400,9 +568,10 @@ class BatchedWindow:
         if count > n:
             raise ValueError(f"cannot remove {count} of {n} epochs")
         prior = self._marginal_prior(count, system, y, lin_states, lin_border) if marginalize and count < n else None
-        system.factored = False  # (solve factorised the border; marginals factorise it again at lambda 0)
-        system.factored_lambda = 0.0  # (a damped factorisation: its marginals are approximate)
-        chain, _, border_covariance = system.marginals(_POSITION)
+        border_covariance = self.border_covariance()
+        chain = np.empty((count, len(_POSITION), len(_POSITION)))
+        _leaving_marginals(system.chain_diagonal, system.chain_next, system.chain_border, border_covariance, count,
+                           _POSITION, chain)
         self._border_covariance = border_covariance
         states = self.states[:count].copy()
         self._drop(count)
@@ -450,12 +619,15 @@ class BatchedWindow:
             cross = -M @ Yl
             H[:dim, dim:] = cross
             H[dim:, :dim] = cross.T
-            H[dim:, dim:] = C - np.einsum("kla,klb->ab", Ys, Ys)
-            grad[dim:] = gb + np.einsum("kla,kl->a", Ys, y[:m])
+            gram, rhs = np.zeros((nb, nb)), np.zeros(nb)
+            _gram(Ys, y, m, gram, rhs)  # (a compiled loop: a BLAS call this size starts OpenBLAS' spinning threads)
+            H[dim:, dim:] = C - gram
+            grad[dim:] = gb + rhs
         return 0.5 * (H + H.T), grad, lin_states[m].copy(), gtsam.Values(lin_border)
 
     def _drop(self, count: int) -> None:
         self.first += count
+        self._solved = max(0, self._solved - count)
         self.states = self.states[count:]
         self.klass = self.klass[count:] if len(self.klass) >= count else self.klass[:0]
         stop = int(np.searchsorted(self.row_epoch, self.first))
@@ -474,8 +646,10 @@ class BatchedWindow:
                 return getattr(self, "_border_covariance", np.zeros((self.nb, self.nb)))
             self.update()
         system, _, _, _, lam = self._last
+        if not self.nb:
+            return np.zeros((0, 0))
         schur = system.border + lam * np.eye(self.nb) - system.chain_schur
-        return np.linalg.inv(0.5 * (schur + schur.T)) if self.nb else np.zeros((0, 0))
+        return _border_inverse(0.5 * (schur + schur.T))  # (as ArrowSystem.marginals)
 
     def estimates(self) -> gtsam.Values:
         return gtsam.Values(self.border)

@@ -27,7 +27,7 @@ from ..graph.stack import with_large_stack
 from ..io.inputs import check_points, check_sigmas, resolve_readings
 from ..types import Log, ParameterSet, PathEstimate, Scene
 from .model import ReplayModel
-from .run import ReplayOptions, run_class
+from .run import ReplayOptions, _Run, run_class
 from .stream import Survey, check_gimbal_angles, check_planes_across_blocks
 
 __all__ = ["Replay"]
@@ -68,19 +68,24 @@ class Replay:
     ``scene``: a validated :class:`~lt_graph.types.Scene`; ``lag_s``: the window's lag in seconds of
     log time; ``parameters``: a previous run's :class:`~lt_graph.types.ParameterSet` whose estimates
     become the unknowns' priors (as ``--parameters``); ``smoother``: the motion, robust and gap
-    settings of the batch smoother; ``settle_max_s``: the longest warm-up (:mod:`.run`).
+    settings of the batch smoother; ``settle_max_s``: the longest warm-up (:mod:`.run`); ``engine``: the window,
+    ``"batched"`` (:mod:`.batched_window`, where it supports the scene and the first rows pushed hold no static
+    point: rows of static points pushed later are then a ValueError) or ``"isam2"`` (:mod:`.smoother`).
     Raises :class:`~lt_graph.errors.InputError` for a bad lag or parameters, and from :meth:`push`
     for rows out of time order or a gimbal-mirror reading without its joint angles.
     """
 
     def __init__(self, scene: Scene, lag_s: float = 0.5, *, parameters: ParameterSet | None = None,
-                 smoother: SmootherOptions | None = None, settle_max_s: float = 30.0, progress: bool = False):
+                 smoother: SmootherOptions | None = None, settle_max_s: float = 30.0, progress: bool = False,
+                 engine: str = "batched"):
         if not (isinstance(lag_s, (int, float)) and math.isfinite(lag_s) and lag_s >= 0.0):
             raise InputError("lag_s", f"must be a number of seconds >= 0, got {lag_s!r}")
         smoother = smoother or SmootherOptions(progress=False)
         self.scene, self.lag_s = scene, float(lag_s)
+        if engine not in ("batched", "isam2"):
+            raise ValueError(f"engine must be 'batched' or 'isam2', got {engine!r}")
         self.options = ReplayOptions(smoother=smoother, settle_max_s=settle_max_s, progress=progress,
-                                     parameters_json=False)
+                                     parameters_json=False, engine=engine)
         self.model = ReplayModel(scene, motion_settings(scene, smoother), parameters, "parameters",
                                  smoother.robust, smoother.robust_k)
         self.parameters: ParameterSet | None = None

@@ -7,7 +7,11 @@ time (:mod:`.window`); per batch:
    new epochs' initial states and interval modes;
 2. the batch's factors -- the batch smoother's: readings, motion, first-state prior, the
    unknowns' priors at the first batch, static points when first seen (:mod:`.model`) --
-   go into the ISAM2 window in one update (:mod:`.smoother`);
+   go into the ISAM2 window in one update (:mod:`.smoother`); or, with the batched window
+   (``ReplayOptions.engine="batched"``, the default where :func:`.batched_window.supported`),
+   the batch's epochs and rows go in as arrays and the whole window is solved again
+   (:mod:`.batched_run`, :mod:`.batched_window`: 10-30x faster, and equal to the batch smoother's
+   path within a few hundredths of a sigma on the cube, where the ISAM2 window is within 0.6);
 3. every epoch older than ``newest - lag`` leaves the window: its smoothed state and
    marginal position covariance at that moment are appended to ``path.csv``
    (:mod:`.writer`), and it is marginalised.
@@ -112,7 +116,7 @@ class ReplayOptions:
     #: "batched": the window on the batched engine (:mod:`.batched_window`) where it supports the log (no static
     #: points, spherical or Cartesian trackers), else ISAM2; "isam2": the ISAM2 window (:mod:`.smoother`) always
     engine: str = "batched"
-    max_iterations: int = 4  # the batched window's Gauss-Newton iterations per update (at most)
+    max_iterations: int = 2  # the batched window's Gauss-Newton iterations per update (at most)
 
 
 @dataclass

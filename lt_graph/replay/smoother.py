@@ -1,5 +1,10 @@
 """The fixed-lag smoother: a window of epoch states over ISAM2, instrument unknowns kept for good.
 
+(Since the batched engine, the replay's default window is :mod:`.batched_window`, which solves the whole
+window again at every update; this one remains for what that one does not support -- static points,
+Leica-corrected and gimbal-mirror trackers -- and as ``ReplayOptions(engine="isam2")``.  What follows is
+the choice as it was made before the batched engine existed.)
+
 Why ISAM2 driven from here and not ``gtsam.IncrementalFixedLagSmoother`` (IFLS) nor our Python
 Levenberg-Marquardt over the window: the work per update, with each solver's linearization point held
 as ``shared/notes/gtsam-python.md`` section 1 says (without it every callback copies the window).  Our

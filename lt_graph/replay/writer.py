@@ -63,6 +63,9 @@ def format_rows(time_s, position_m, velocity_m_s, covariance_m2, modes) -> list[
         parts.append(modes)
         formats += [_MODE_FORMAT] * np.shape(modes)[1]
     table = np.hstack([np.asarray(p, float) for p in parts])
+    if not np.isnan(table).any():  # one template per row (the same bytes as the cells below, faster)
+        template = ",".join(formats) + "\n"
+        return [(template % tuple(row)).encode("ascii") for row in table.tolist()]
     cells = [np.char.mod(f, table[:, c]) for c, f in enumerate(formats)]
     for c, column in enumerate(cells):
         missing = np.isnan(table[:, c])

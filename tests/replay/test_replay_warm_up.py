@@ -5,8 +5,9 @@ with a 5 mm / 0.2 deg prior.  Before the target moves its rotation is not determ
 factors marginalised then would keep Jacobians taken 3e-3 rad from the truth.  With the
 warm-up nothing leaves the window until T2's pose is settled (measured: at 6.6 s of log time
 on the full dataset); then its estimate equals the batch smoother's to 0.01 sigma.  Without
-it (``settle_max_s=0``) T2's rotation ends 6.5 sigma from the batch smoother's (measured on this
-cut; on the full dataset T2's pose ended 2.3 - 4.8 sigma off its truth).
+it (``settle_max_s=0``) the ISAM2 window's T2 rotation ends 6.5 sigma from the batch smoother's (measured on this
+cut; on the full dataset T2's pose ended 2.3 - 4.8 sigma off its truth); the batched window's does not (7e-4 sigma:
+it relinearises the unknowns at every update, only its marginal prior is linear in them).
 """
 
 from __future__ import annotations
@@ -55,12 +56,23 @@ def test_an_online_pose_agrees_with_the_batch_smoother_after_the_warm_up(short, 
         assert abs(_z(online, batch, name)[0]) < 0.5
 
 
-def test_without_the_warm_up_the_pose_is_off_by_sigmas(short, tmp_path):
+def test_without_the_warm_up_the_isam2_windows_pose_is_off_by_sigmas(short, tmp_path):
     folder, batch = short
     summary = replay(folder / "log.csv", DATA / "scene.toml", 0.5, tmp_path,
-                     options=replace(QUIET, settle_max_s=0.0))
+                     options=replace(QUIET, settle_max_s=0.0, engine="isam2"))
     online = {p.name: p for p in summary.parameters.parameters}
     assert max(np.abs(_z(online, batch, name)).max() for name in POSE) > 1.0
+
+
+def test_without_the_warm_up_the_batched_windows_pose_is_the_batch_smoothers(short, tmp_path):
+    """The batched window relinearises the unknowns at every update; only the marginal prior is linear in them, and
+    its gradient follows them (``g + H dz``): factors marginalised before T2's rotation was determined do not hold it
+    off (measured 7e-4 sigma; the ISAM2 window, which keeps the unknowns at their linearisation point: 6.5 sigma)."""
+    folder, batch = short
+    summary = replay(folder / "log.csv", DATA / "scene.toml", 0.5, tmp_path, options=replace(QUIET, settle_max_s=0.0))
+    online = {p.name: p for p in summary.parameters.parameters}
+    assert summary.settled_s is None
+    assert max(np.abs(_z(online, batch, name)).max() for name in POSE) < 0.05
 
 
 def test_known_poses_need_no_warm_up(tmp_path):
