@@ -33,16 +33,18 @@ def _dot(a: tuple, b: tuple) -> float:
 
 
 def optimize_batched(problem: BatchProblem, initial: BatchValues, params: SolverParams | None = None,
-                     progress=None) -> SolverResult:
-    """Minimise ``problem.error`` from ``initial`` (not modified); the result's ``values`` is a ``BatchValues``.
+                     progress=None, overwrite: bool = False) -> SolverResult:
+    """Minimise ``problem.error`` from ``initial``; the result's ``values`` is a ``BatchValues``.
 
-    ``progress(iteration, error)`` is called after every outer iteration.
+    ``initial`` is not modified unless ``overwrite`` (then its arrays are the loop's first buffer: one state
+    array less for a warm start the caller no longer needs).  ``progress(iteration, error)`` is called after
+    every outer iteration.
     """
     p = params or SolverParams()
     if p.method not in ("lm", "gn"):
         raise ValueError(f"method must be 'lm' or 'gn', got {p.method!r}")
     start = time.perf_counter()
-    values = initial.copy()
+    values = initial if overwrite else initial.copy()
     trial = initial.copy()  # the two buffers of the loop: no array of the log's size allocated per step
     del initial
     error = problem.error(values)

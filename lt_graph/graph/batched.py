@@ -536,9 +536,11 @@ def _linearize_factor_chain(states, klass, is_ct, rows_k, rows_next, info_kk, in
                 for j in range(dim):
                     carry_d[i, j] = nn[i, j]
         # ---- its step of the block Cholesky
-        if hdiag.shape[0] == n:
+        if hdiag.shape[0] == n:  # the observability's pass: a component no factor touches gets a unit pivot
             for i in range(dim):
                 hdiag[k, i] = dk[i, i]
+                if dk[i, i] == 0.0:
+                    dk[i, i] = 1.0
         for i in range(dim):
             dk[i, i] += lam
             gk[i] = -gk[i]
@@ -962,6 +964,19 @@ class BatchProblem:
             return
         group_of = np.concatenate([np.full(len(g.rows), i, np.int64) for i, g in enumerate(state_groups)])
         target = np.concatenate([g.target for g in state_groups])
+        if len(state_groups) == 1 and np.all(np.diff(target) >= 0):  # one tracker, rows in time order: no copies
+            g = state_groups[0]
+            self._chain = dict(
+                groups=state_groups, row_start=np.searchsorted(target, np.arange(n + 1)).astype(np.int64),
+                group=group_of, target=g.target, ideal=g.ideal, present=g.present,
+                whiten_index=np.arange(len(g.rows), dtype=np.int64) if len(g.whiten) > 1 else
+                np.zeros(len(g.rows), np.int64), whiten_table=g.whiten, kind=np.array([g.kind], np.int64),
+                cols=np.array([self._columns(g)], np.int64).reshape(-1, _BORDER_SLOTS))
+            extra = np.zeros(n, bool)
+            extra[list(self._other_epochs)] = True
+            self._chain["has_extra"] = extra
+            self._extra_epochs = np.flatnonzero(extra)
+            return
         order = np.argsort(target, kind="stable")
         tables, index, base = [], [], 0
         for g in state_groups:
@@ -1161,6 +1176,10 @@ class BatchProblem:
 
     STORE_COUPLING_BYTES = 1 << 30  # keep the chain's M_k blocks (800 B an epoch) up to this size
 
+    def release(self) -> None:
+        """Drop the workspace (the largest array: about 1 kB an epoch); a later linearisation makes a new one."""
+        self._workspace = None
+
     @property
     def store_coupling(self) -> bool:
         """Whether the fused pass keeps the chain's ``M_k`` blocks (fast backward passes) or the backward passes
@@ -1177,7 +1196,9 @@ class BatchProblem:
         (:func:`_linearize_factor_chain`), into the workspace; ``(system, linearised error at zero)`` ready for
         :meth:`ArrowSystem.solve` with the same ``lam``.  Raises :class:`NotPositiveDefinite`.
         ``measurement_only``: without the priors; ``hessian_diagonal`` (N, 10): receives the chain's diagonal of
-        ``H`` before the factorisation (the observability's column norms)."""
+        ``H`` before the factorisation (the observability's column norms), and a component whose diagonal is zero
+        (touched by no factor: a CV interval's first acceleration without the first state's prior) is given a unit
+        pivot, as :func:`lt_graph.graph.observability.analyse` does."""
         n = len(self.epoch_keys)
         if self._workspace is None or (self._workspace.chain_next.shape[0] == 0) == (n > 1 and self.store_coupling):
             self._workspace = ArrowSystem.zeros(n, DIMENSION, len(self.point_index), 3, self.border_dim,

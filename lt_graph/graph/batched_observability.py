@@ -230,6 +230,9 @@ def observability_batched(problem: BatchProblem, values: BatchValues, scene: Sce
     fused = _fused_nuisance(problem, values)  # the common case: the fused pass, no Hessian kept
     if fused is not None:
         system, chain_diagonal, point_diagonal = fused
+        untouched = int((chain_diagonal == 0.0).sum())
+        if untouched:
+            notes.append(f"{untouched} state or point components are touched by no measurement")
     else:
         system, _ = problem.linearize(values, reuse=True, measurement_only=True)
         chain_diagonal = np.einsum("nii->ni", system.chain_diagonal).copy()  # kept for the ridge below
@@ -280,7 +283,7 @@ def _fused_nuisance(problem: BatchProblem, values: BatchValues):
     except NotPositiveDefinite:
         return None
     point_diagonal = np.einsum("nii->ni", system.point_diagonal).copy()
-    if (chain_diagonal == 0.0).any() or (point_diagonal == 0.0).any():
+    if (point_diagonal == 0.0).any():
         return None
     if system.coupling is not None:
         system.coupling.border_solve(system)

@@ -107,7 +107,7 @@ def smooth_batched(log: Log, scene: Scene, options):
             _say(options, "re-estimating the modes from the smoothed states (Viterbi)")
             problem.set_modes(reestimated_modes(result.values.states, problem.epoch_times, motion, scene, log,
                                                 options))
-            result = optimize_batched(problem, result.values, params)
+            result = optimize_batched(problem, result.values, params, overwrite=True)
             solves.append(result)
     values: BatchValues = result.values
     for solve in solves:  # one copy of the variables (a solve's own buffers would be a state array each)
@@ -124,6 +124,17 @@ def smooth_batched(log: Log, scene: Scene, options):
         if marginals is None:  # a pivot of the Cholesky failed: GTSAM's marginals (with their QR fallback)
             _say(options, "marginals: the elimination met a non-positive pivot; GTSAM's marginals instead")
             marginals = Marginals(model.graph, full_values())
+    seconds["marginals"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    observability = None
+    if model.unknowns:
+        _say(options, "observability of the unknowns (measurement Jacobian, priors left out)")
+        observability = observability_batched(problem, values, scene, model)
+    problem.release()  # before the outputs: the result keeps the problem (its deferred graph), not its workspace
+    seconds["observability"] = time.perf_counter() - start
+
+    start = time.perf_counter()
     parameters = named_parameters(model, values.border, marginals, scene)
     names, covariance = named_covariance(model, values.border, marginals) if marginals is not None \
         else ([], np.zeros((0, 0)))
@@ -136,15 +147,8 @@ def smooth_batched(log: Log, scene: Scene, options):
         covariance_path = marginals.position_covariances(problem.epoch_keys, "ct") if marginals is not None \
             else np.full((n_epochs, 3, 3), np.nan)
         path = path_of(problem.epoch_times, values.states, covariance_path, problem.interval_modes)
-    seconds["marginals"] = time.perf_counter() - start
-
-    start = time.perf_counter()
-    observability = None
-    if model.unknowns:
-        _say(options, "observability of the unknowns (measurement Jacobian, priors left out)")
-        observability = observability_batched(problem, values, scene, model)
     parameters, warnings = apply_observability(parameters, observability, scene)
-    seconds["observability"] = time.perf_counter() - start
+    seconds["marginals"] += time.perf_counter() - start
     return SmootherResult(path, parameters, model, full_values, filtered, whitened, names, covariance, solves,
                           seconds, observability, warnings)
 

@@ -284,11 +284,20 @@ def mode_costs(model: ModelGraph, values: gtsam.Values, motion: MotionSettings) 
     return state_costs(_states_of(model, values), model.epoch_times, motion)
 
 
+COST_CHUNK = 200_000  # intervals per call of interval_costs: its temporaries stay those of a chunk
+
+
 def state_costs(states: np.ndarray, times: np.ndarray, motion: MotionSettings) -> np.ndarray:
-    """(n_intervals, 4): negative log-likelihood of each interval under cv, ca, ct and switch, from the states."""
-    return interval_costs(("cv", "ca", "ct", "switch"), states, times, motion.psd, turn_rate_psd=motion.turn_rate_psd,
-                          sigma_idle=motion.sigma_idle, sigma_switch=motion.sigma_switch,
-                          sigma_turn_switch=motion.sigma_turn_switch)
+    """(n_intervals, 4): negative log-likelihood of each interval under cv, ca, ct and switch, from the states
+    (in chunks of :data:`COST_CHUNK` intervals: the same numbers, bounded temporaries)."""
+    n = max(len(times) - 1, 0)
+    out = np.empty((n, 4))
+    for start in range(0, n, COST_CHUNK):
+        stop = min(start + COST_CHUNK, n)
+        out[start:stop] = interval_costs(("cv", "ca", "ct", "switch"), states[start:stop + 1], times[start:stop + 1],
+                                         motion.psd, turn_rate_psd=motion.turn_rate_psd, sigma_idle=motion.sigma_idle,
+                                         sigma_switch=motion.sigma_switch, sigma_turn_switch=motion.sigma_turn_switch)
+    return out
 
 
 def reestimated_modes(states: np.ndarray, times: np.ndarray, motion: MotionSettings, scene: Scene, log: Log,
