@@ -200,7 +200,7 @@ def _replay(args) -> None:
 
     smoother = SmootherOptions(progress=False, robust=args.robust, gap_epoch_s=args.gap_epochs)
     summary = replay(args.log, args.scene, args.lag, args.out, args.parameters,
-                     ReplayOptions(smoother=smoother, settle_max_s=args.warm_up_max))
+                     ReplayOptions(smoother=smoother, settle_max_s=args.warm_up_max, engine=args.engine))
     print(summary.path)
     if summary.parameters_path is not None:
         print(summary.parameters_path)
@@ -402,6 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder (created if missing)")
     p.add_argument("--parameters", help="parameters.json of an earlier smooth / calibrate run: the instruments' "
                    "values and covariances as priors")
+    p.add_argument("--engine", choices=("batched", "isam2"), default="batched",
+                   help="the window: re-solved from flat arrays (batched, default; static points, Leica-corrected "
+                   "and gimbal-mirror trackers use isam2) or updated incrementally in ISAM2")
     p.set_defaults(run=_replay)
 
     p = commands.add_parser("montecarlo", help="Monte Carlo validation of the stated uncertainties: report.html",
