@@ -11,7 +11,7 @@ same run, on the same log.
   1 kHz (the cube run, twice round), and at lag 0.5 s for three trackers at 1 kHz each (the cube run read
   from three sides; the second and third tracker's poses and latencies unknowns with priors): once with a
   common trigger (one epoch per stamp, three readings), once on their own clocks (stamps 1/3 ms apart: three
-  times the epochs).  Targets (issue [3/5]): >= 10x at lag 0.5 s for one tracker, >= 3x for three trackers on
+  times the epochs).  Targets: >= 10x at lag 0.5 s for one tracker, >= 3x for three trackers on
   their own clocks.
 * **Candidates** (10 s of the cube, lag 0.5 s): the batched window, the window over ISAM2 and
   ``gtsam.IncrementalFixedLagSmoother`` fed the ISAM2 window's factors, its linearization point held.

@@ -1,4 +1,4 @@
-"""Speed and scale of the batched smoother (issue [3/5]): each figure beside its baseline, in one run.
+"""Speed and scale of the batched smoother: each figure beside its baseline, in one run.
 
 * **100,000 readings** (one tracker at 1 kHz, the cube path, ``simulate cube`` as ``bench/smoother.py``):
   ``smooth`` with every marginal on the batched engine against today's GTSAM engine

@@ -275,66 +275,74 @@ def _point_border_solve(D, Y):
 
 
 @njit(cache=True)
+def _marginal_epoch(lower, m_transposed, has_next, nxt, xk, border_covariance, index, out_k, z, sigma, t, u, xs):
+    """One step of the selected inversion (module docstring), last epoch first: ``sigma = Z^T Z + T^T nxt T``
+    with ``Z = L_k^-1``, ``T = M_k Z`` (``m_transposed`` = ``M_k^T``); ``nxt <- sigma``; ``out_k`` the
+    ``index`` block of ``sigma + X_k S^-1 X_k^T``."""
+    s = lower.shape[0]
+    nb = xk.shape[1]
+    m = index.shape[0]
+    for i in range(s):
+        for j in range(s):
+            z[i, j] = 1.0 if i == j else 0.0
+    _forward(lower, z)  # Z_k = L_k^-1 (lower triangular)
+    for i in range(s):
+        for j in range(i + 1):
+            acc = 0.0
+            for l in range(i, s):  # z[l, i] = 0 for l < i
+                acc += z[l, i] * z[l, j]
+            sigma[i, j] = acc
+    if has_next:
+        for i in range(s):  # T = M_k Z_k
+            for j in range(s):
+                acc = 0.0
+                for l in range(j, s):
+                    acc += m_transposed[l, i] * z[l, j]
+                t[i, j] = acc
+        for i in range(s):  # U = Sigma_{k+1} T
+            for j in range(s):
+                acc = 0.0
+                for l in range(s):
+                    acc += nxt[i, l] * t[l, j]
+                u[i, j] = acc
+        for i in range(s):  # Sigma += T^T U
+            for j in range(i + 1):
+                acc = 0.0
+                for l in range(s):
+                    acc += t[l, i] * u[l, j]
+                sigma[i, j] += acc
+    for i in range(s):
+        for j in range(i):
+            sigma[j, i] = sigma[i, j]
+    for i in range(s):
+        for j in range(s):
+            nxt[i, j] = sigma[i, j]
+    for a in range(m):
+        for c in range(nb):
+            acc = 0.0
+            for d in range(nb):
+                acc += xk[index[a], d] * border_covariance[d, c]
+            xs[a, c] = acc
+    for a in range(m):
+        for b in range(m):
+            acc = sigma[index[a], index[b]]
+            for c in range(nb):
+                acc += xs[a, c] * xk[index[b], c]
+            out_k[a, b] = acc
+
+
+@njit(cache=True)
 def _chain_marginals(D, E, X, border_covariance, index, out):
     """Selected inversion (module docstring): ``out[k] = Sigma_kk[index, index]`` for every epoch."""
     n, s, nb = D.shape[0], D.shape[1], X.shape[2]
     m = index.shape[0]
-    nxt = np.zeros((s, s))
-    sigma = np.zeros((s, s))
-    z = np.empty((s, s))
-    t = np.empty((s, s))
-    u = np.empty((s, s))
-    xs = np.empty((m, nb))
+    nxt, sigma, z = np.zeros((s, s)), np.zeros((s, s)), np.empty((s, s))
+    t, u, xs = np.empty((s, s)), np.empty((s, s)), np.empty((m, nb))
+    mt = np.zeros((s, s))
     for k in range(n - 1, -1, -1):
-        for i in range(s):
-            for j in range(s):
-                z[i, j] = 1.0 if i == j else 0.0
-        _forward(D[k], z)  # Z_k = L_k^-1 (lower triangular)
-        for i in range(s):
-            for j in range(i + 1):
-                acc = 0.0
-                for l in range(i, s):  # z[l, i] = 0 for l < i
-                    acc += z[l, i] * z[l, j]
-                sigma[i, j] = acc
         if k < n - 1:
-            mk = E[k]
-            for i in range(s):  # T = M_k Z_k
-                for j in range(s):
-                    acc = 0.0
-                    for l in range(j, s):
-                        acc += mk[i, l] * z[l, j]
-                    t[i, j] = acc
-            for i in range(s):  # U = Sigma_{k+1} T
-                for j in range(s):
-                    acc = 0.0
-                    for l in range(s):
-                        acc += nxt[i, l] * t[l, j]
-                    u[i, j] = acc
-            for i in range(s):  # Sigma += T^T U
-                for j in range(i + 1):
-                    acc = 0.0
-                    for l in range(s):
-                        acc += t[l, i] * u[l, j]
-                    sigma[i, j] += acc
-        for i in range(s):
-            for j in range(i):
-                sigma[j, i] = sigma[i, j]
-        for i in range(s):
-            for j in range(s):
-                nxt[i, j] = sigma[i, j]
-        xk = X[k]
-        for a in range(m):
-            for c in range(nb):
-                acc = 0.0
-                for d in range(nb):
-                    acc += xk[index[a], d] * border_covariance[d, c]
-                xs[a, c] = acc
-        for a in range(m):
-            for b in range(m):
-                acc = sigma[index[a], index[b]]
-                for c in range(nb):
-                    acc += xs[a, c] * xk[index[b], c]
-                out[k, a, b] = acc
+            mt[:, :] = E[k].T
+        _marginal_epoch(D[k], mt, k < n - 1, nxt, X[k], border_covariance, index, out[k], z, sigma, t, u, xs)
 
 
 @njit(cache=True)

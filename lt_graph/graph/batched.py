@@ -41,7 +41,8 @@ from ..errors import InputError
 from ..models.instruments import Cartesian, Spherical
 from ..types import Log, Scene
 from . import keys as K
-from .arrow import ArrowSystem, NotPositiveDefinite, _backward, _backward_vector, _cholesky, _forward, _forward_vector
+from .arrow import (ArrowSystem, NotPositiveDefinite, _backward, _backward_vector, _cholesky, _forward, _forward_vector,
+                    _marginal_epoch)
 from .build import (MotionSettings, STATE_MODEL, first_state_sigmas, epochs_of, plane_factor, reading_factor,
                     row_covariances, scene_unknowns)
 
@@ -158,6 +159,61 @@ def _evaluate_readings(kind, is_state, target, local, c, present, whiten, rot, t
 
 
 @njit(cache=True)
+def _whiten_row(w, e, jt, jb, robust, robust_k, we, wt, wb, jacobians):
+    """A reading row whitened by ``w`` (``we``, and with ``jacobians`` ``wt``, ``wb``): ``(loss, weight, norm)``
+    of GTSAM's robust model (weight 1 and loss ``|we|^2 / 2`` without one)."""
+    dim = jt.shape[1]
+    for a in range(3):
+        we[a] = w[a, 0] * e[0] + w[a, 1] * e[1] + w[a, 2] * e[2]
+    norm = math.sqrt(we[0] * we[0] + we[1] * we[1] + we[2] * we[2])
+    loss, weight = _robust(robust, robust_k, norm)
+    if jacobians:
+        for a in range(3):
+            for b in range(dim):
+                wt[a, b] = w[a, 0] * jt[0, b] + w[a, 1] * jt[1, b] + w[a, 2] * jt[2, b]
+            for b in range(8):
+                wb[a, b] = w[a, 0] * jb[0, b] + w[a, 1] * jb[1, b] + w[a, 2] * jb[2, b]
+    return loss, weight, norm
+
+
+@njit(cache=True)
+def _add_row(wt, wb, we, weight, cols, used, n_used, dk, bk, gk, C, gb):
+    """A whitened row's ``weight`` times ``J^T J`` and ``J^T e`` into the target's blocks ``dk`` (both triangles),
+    ``bk`` (its border columns), ``gk`` and the border's ``C``, ``gb``; ``used``: the row's border slots."""
+    dim = wt.shape[1]
+    for a in range(dim):
+        for b in range(a + 1):
+            t = 0.0
+            for l in range(3):
+                t += wt[l, a] * wt[l, b]
+            dk[a, b] += weight * t
+            if b != a:
+                dk[b, a] += weight * t
+        t = 0.0
+        for l in range(3):
+            t += wt[l, a] * we[l]
+        gk[a] += weight * t
+        for uu in range(n_used):
+            col = used[uu]
+            t = 0.0
+            for l in range(3):
+                t += wt[l, a] * wb[l, col]
+            bk[a, cols[col]] += weight * t
+    for uu in range(n_used):
+        ca = used[uu]
+        t = 0.0
+        for l in range(3):
+            t += wb[l, ca] * we[l]
+        gb[cols[ca]] += weight * t
+        for vv in range(n_used):
+            cb = used[vv]
+            t = 0.0
+            for l in range(3):
+                t += wb[l, ca] * wb[l, cb]
+            C[cols[ca], cols[cb]] += weight * t
+
+
+@njit(cache=True)
 def _accumulate_readings(kind, is_state, target, local, c, present, whiten, rot, trans, latency, offset, cols,
                          robust, robust_k, jacobians, D, B, g, C, gb):
     """Sum the rows' contributions into the blocks; returns (error, 0.5 |whitened, re-weighted residual|^2)."""
@@ -182,50 +238,13 @@ def _accumulate_readings(kind, is_state, target, local, c, present, whiten, rot,
     for i in range(n):
         _reading_row(kind, is_state, local[target[i]], c[i], present[i], rot, trans, latency, offset,
                      e, jt, jb, hq, jq)
-        w = whiten[i if whiten.shape[0] > 1 else 0]
-        for a in range(3):
-            we[a] = w[a, 0] * e[0] + w[a, 1] * e[1] + w[a, 2] * e[2]
-        norm = math.sqrt(we[0] * we[0] + we[1] * we[1] + we[2] * we[2])
-        loss, weight = _robust(robust, robust_k, norm)
+        loss, weight, norm = _whiten_row(whiten[i if whiten.shape[0] > 1 else 0], e, jt, jb, robust, robust_k,
+                                         we, wt, wb, jacobians)
         error += loss
         linear += 0.5 * weight * norm * norm
-        if not jacobians:
-            continue
-        for a in range(3):
-            for b in range(dim):
-                wt[a, b] = w[a, 0] * jt[0, b] + w[a, 1] * jt[1, b] + w[a, 2] * jt[2, b]
-            for b in range(8):
-                wb[a, b] = w[a, 0] * jb[0, b] + w[a, 1] * jb[1, b] + w[a, 2] * jb[2, b]
-        k = target[i]
-        dk = D[k]
-        for a in range(dim):
-            for b in range(dim):
-                s = 0.0
-                for r in range(3):
-                    s += wt[r, a] * wt[r, b]
-                dk[a, b] += weight * s
-            s = 0.0
-            for r in range(3):
-                s += wt[r, a] * we[r]
-            g[k, a] += weight * s
-            for u in range(n_used):
-                col = used[u]
-                s = 0.0
-                for r in range(3):
-                    s += wt[r, a] * wb[r, col]
-                B[k, a, cols[col]] += weight * s
-        for u in range(n_used):
-            ca = used[u]
-            s = 0.0
-            for r in range(3):
-                s += wb[r, ca] * we[r]
-            gb[cols[ca]] += weight * s
-            for v in range(n_used):
-                cb = used[v]
-                s = 0.0
-                for r in range(3):
-                    s += wb[r, ca] * wb[r, cb]
-                C[cols[ca], cols[cb]] += weight * s
+        if jacobians:
+            k = target[i]
+            _add_row(wt, wb, we, weight, cols, used, n_used, D[k], B[k], g[k], C, gb)
     return error, linear
 
 
@@ -421,48 +440,11 @@ def _linearize_factor_chain(states, klass, is_ct, rows_k, rows_next, info_kk, in
                     n_used += 1
             _reading_row(g_kind[grp], True, states[k], r_ideal[q], r_present[q], g_rot[grp], g_trans[grp],
                          g_latency[grp], g_offset[grp], e, jt, jb, hq, jq)
-            wm = whiten_table[r_whiten[q]]
-            for a in range(3):
-                we[a] = wm[a, 0] * e[0] + wm[a, 1] * e[1] + wm[a, 2] * e[2]
-            norm = math.sqrt(we[0] * we[0] + we[1] * we[1] + we[2] * we[2])
-            loss, weight = _robust(robust, robust_k, norm)
+            loss, weight, norm = _whiten_row(whiten_table[r_whiten[q]], e, jt, jb, robust, robust_k, we, wt, wb,
+                                             True)
             error += loss
             linear += 0.5 * weight * norm * norm
-            for a in range(3):
-                for b in range(dim):
-                    wt[a, b] = wm[a, 0] * jt[0, b] + wm[a, 1] * jt[1, b] + wm[a, 2] * jt[2, b]
-                for b in range(8):
-                    wb[a, b] = wm[a, 0] * jb[0, b] + wm[a, 1] * jb[1, b] + wm[a, 2] * jb[2, b]
-            for a in range(dim):
-                for b in range(a + 1):
-                    t = 0.0
-                    for l in range(3):
-                        t += wt[l, a] * wt[l, b]
-                    dk[a, b] += weight * t
-                    if b != a:
-                        dk[b, a] += weight * t
-                t = 0.0
-                for l in range(3):
-                    t += wt[l, a] * we[l]
-                gk[a] += weight * t
-                for uu in range(n_used):
-                    col = used[uu]
-                    t = 0.0
-                    for l in range(3):
-                        t += wt[l, a] * wb[l, col]
-                    bk[a, cols[col]] += weight * t
-            for uu in range(n_used):
-                ca = used[uu]
-                t = 0.0
-                for l in range(3):
-                    t += wb[l, ca] * we[l]
-                gb[cols[ca]] += weight * t
-                for vv in range(n_used):
-                    cb = used[vv]
-                    t = 0.0
-                    for l in range(3):
-                        t += wb[l, ca] * wb[l, cb]
-                    C[cols[ca], cols[cb]] += weight * t
+            _add_row(wt, wb, we, weight, cols, used, n_used, dk, bk, gk, C, gb)
         if k < n - 1:
             c = klass[k]
             x0, x1 = states[k], states[k + 1]
@@ -691,65 +673,13 @@ def _chain_marginals_recomputed(D, X, border_covariance, index, out, states, kla
     """:func:`lt_graph.graph.arrow._chain_marginals` with ``M_k`` recomputed."""
     n, s, nb = D.shape[0], D.shape[1], X.shape[2]
     m = index.shape[0]
-    nxt = np.zeros((s, s))
-    sigma = np.zeros((s, s))
-    z = np.empty((s, s))
-    t = np.empty((s, s))
-    u = np.empty((s, s))
-    mt = np.empty((s, s))
-    jac = np.empty((s, s))
-    lf = np.empty((s, s))
-    xs = np.empty((m, nb))
+    nxt, sigma, z = np.zeros((s, s)), np.zeros((s, s)), np.empty((s, s))
+    t, u, xs = np.empty((s, s)), np.empty((s, s)), np.empty((m, nb))
+    mt, jac, lf = np.zeros((s, s)), np.empty((s, s)), np.empty((s, s))
     for k in range(n - 1, -1, -1):
-        for i in range(s):
-            for j in range(s):
-                z[i, j] = 1.0 if i == j else 0.0
-        _forward(D[k], z)
-        for i in range(s):
-            for j in range(i + 1):
-                a = 0.0
-                for l in range(i, s):
-                    a += z[l, i] * z[l, j]
-                sigma[i, j] = a
         if k < n - 1:
             _coupling_transpose(D, k, states, klass, is_ct, info_kn, info_nn, steps, pos, vel, acc, w, jac, lf, mt)
-            for i in range(s):  # T = M_k Z_k = mt^T Z_k
-                for j in range(s):
-                    a = 0.0
-                    for l in range(j, s):
-                        a += mt[l, i] * z[l, j]
-                    t[i, j] = a
-            for i in range(s):
-                for j in range(s):
-                    a = 0.0
-                    for l in range(s):
-                        a += nxt[i, l] * t[l, j]
-                    u[i, j] = a
-            for i in range(s):
-                for j in range(i + 1):
-                    a = 0.0
-                    for l in range(s):
-                        a += t[l, i] * u[l, j]
-                    sigma[i, j] += a
-        for i in range(s):
-            for j in range(i):
-                sigma[j, i] = sigma[i, j]
-        for i in range(s):
-            for j in range(s):
-                nxt[i, j] = sigma[i, j]
-        xk = X[k]
-        for a in range(m):
-            for c in range(nb):
-                v = 0.0
-                for d in range(nb):
-                    v += xk[index[a], d] * border_covariance[d, c]
-                xs[a, c] = v
-        for a in range(m):
-            for b in range(m):
-                v = sigma[index[a], index[b]]
-                for c in range(nb):
-                    v += xs[a, c] * xk[index[b], c]
-                out[k, a, b] = v
+        _marginal_epoch(D[k], mt, k < n - 1, nxt, X[k], border_covariance, index, out[k], z, sigma, t, u, xs)
 
 
 class MotionCoupling:
