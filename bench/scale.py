@@ -131,7 +131,7 @@ def _candidates(n: int) -> list[list]:
 
     start = time.perf_counter()
     system, _ = problem.linearize_factored(values, 0.0)
-    chain, _, border = system.solve(0.0, in_place=True)
+    chain, _, _ = system.solve(0.0, in_place=True)
     arrow_s = time.perf_counter() - start
     chain = chain.copy()
 

@@ -26,7 +26,7 @@ A test holds every batched residual and Jacobian equal to its GTSAM factor's to 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np

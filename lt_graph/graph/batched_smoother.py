@@ -116,7 +116,7 @@ def smooth_batched(log: Log, scene: Scene, options):
 
     start = time.perf_counter()
     model = DeferredModelGraph(problem, states, points, options)
-    full_values = lambda: problem.gtsam_values(values)  # noqa: E731 - made on first use
+    full_values = lambda: problem.gtsam_values(values)
     marginals = None
     if options.marginals:
         _say(options, "marginal covariances")

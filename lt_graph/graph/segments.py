@@ -35,7 +35,7 @@ import numpy as np
 from ..types import Log, Scene
 from .arrow import NotPositiveDefinite, _border_inverse, _border_solve, _chain_border_solve, _chain_marginals
 from .arrow import ArrowSystem, _back_chain, _factor_chain, _schur
-from .batched import BatchProblem, BatchValues
+from .batched import BatchProblem
 from .solver import SolverParams, SolverResult, _check_convergence
 
 __all__ = ["SegmentWorker", "SegmentedProblem", "segment_bounds", "optimize_segmented"]

@@ -67,7 +67,7 @@ from ..graph.arrow import (
     NotPositiveDefinite,
     _backward,
     _border_inverse,
-    _forward,
+    _marginal_epoch,
 )
 from ..graph.batched import (
     _BORDER_SLOTS,
@@ -129,8 +129,8 @@ def _gram(Y, y, m, out, rhs):
 def _leaving_marginals(D, E, Y, border_covariance, m, index, out):
     """:meth:`ArrowSystem.marginals`' chain part in one backward pass, kept for the ``m`` oldest epochs only:
     ``Y <- X = A^-1 B`` (:func:`lt_graph.graph.arrow._chain_border_solve`) and the selected inversion
-    (:func:`lt_graph.graph.arrow._chain_marginals`: ``Sigma_kk = Z^T Z + T^T Sigma_{k+1} T``), the border's
-    share ``X_k S^-1 X_k^T`` only where ``k < m``: ``out[k] = Sigma_kk[index, index]``."""
+    (:func:`lt_graph.graph.arrow._marginal_epoch`: ``Sigma_kk = Z^T Z + T^T Sigma_{k+1} T``), the border's
+    share ``X_k S^-1 X_k^T`` kept only where ``k < m``: ``out[k] = Sigma_kk[index, index]``."""
     n, s, nb = D.shape[0], D.shape[1], Y.shape[2]
     q = index.shape[0]
     nxt = np.zeros((s, s))
@@ -139,6 +139,8 @@ def _leaving_marginals(D, E, Y, border_covariance, m, index, out):
     t = np.empty((s, s))
     u = np.empty((s, s))
     xs = np.empty((q, nb))
+    mt = np.zeros((s, s))
+    scratch = np.empty((q, q))
     for k in range(n - 1, -1, -1):
         yk = Y[k]
         if k < n - 1:
@@ -149,56 +151,11 @@ def _leaving_marginals(D, E, Y, border_covariance, m, index, out):
                     for l in range(s):
                         acc += mk[l, i] * yn[l, c]
                     yk[i, c] -= acc
+            mt[:, :] = mk.T
         _backward(D[k], yk)
-        for i in range(s):
-            for j in range(s):
-                z[i, j] = 1.0 if i == j else 0.0
-        _forward(D[k], z)
-        for i in range(s):
-            for j in range(i + 1):
-                acc = 0.0
-                for l in range(i, s):
-                    acc += z[l, i] * z[l, j]
-                sigma[i, j] = acc
-        if k < n - 1:
-            mk = E[k]
-            for i in range(s):
-                for j in range(s):
-                    acc = 0.0
-                    for l in range(j, s):
-                        acc += mk[i, l] * z[l, j]
-                    t[i, j] = acc
-            for i in range(s):
-                for j in range(s):
-                    acc = 0.0
-                    for l in range(s):
-                        acc += nxt[i, l] * t[l, j]
-                    u[i, j] = acc
-            for i in range(s):
-                for j in range(i + 1):
-                    acc = 0.0
-                    for l in range(s):
-                        acc += t[l, i] * u[l, j]
-                    sigma[i, j] += acc
-        for i in range(s):
-            for j in range(i):
-                sigma[j, i] = sigma[i, j]
-        for i in range(s):
-            for j in range(s):
-                nxt[i, j] = sigma[i, j]
-        if k < m:
-            for a in range(q):
-                for c in range(nb):
-                    acc = 0.0
-                    for d in range(nb):
-                        acc += yk[index[a], d] * border_covariance[d, c]
-                    xs[a, c] = acc
-            for a in range(q):
-                for b in range(q):
-                    acc = sigma[index[a], index[b]]
-                    for c in range(nb):
-                        acc += xs[a, c] * yk[index[b], c]
-                    out[k, a, b] = acc
+        _marginal_epoch(D[k], mt, k < n - 1, nxt, yk, border_covariance, index, out[k] if k < m else scratch, z,
+                        sigma, t, u, xs)
+
 
 _POSITION = np.asarray(MODELS[STATE_MODEL].position_index, np.int64)
 #: predicted decrease of the cost (0.5 chi^2) below which an update's Gauss-Newton stops
@@ -297,7 +254,7 @@ class BatchedWindow:
         self.nb = int(starts[-1])
         self._prior_layout = []
         for i in range(self.priors.size()):
-            self._prior_layout.append([(self.border_offsets[int(k)], dims[int(k)]) for k in self.priors.at(i).keys()])  # noqa: SIM118 (gtsam)
+            self._prior_layout.append([(self.border_offsets[int(k)], dims[int(k)]) for k in self.priors.at(i).keys()])
         self._setups = model.base.trackers
         self._groups = self._group_tables()
         self.tables = _Tables(model.motion)
