@@ -14,18 +14,15 @@ the same point with the larger lambda.
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 
 from .arrow import NotPositiveDefinite
 from .batched import BatchProblem, BatchValues
-from .solver import SolverParams, SolverResult, _check_convergence
+from .solver import SolverParams, SolverResult, next_lambda, outer_verdict, trial_verdict
 
 __all__ = ["optimize_batched"]
-
-_EPS = np.finfo(float).eps
 
 
 def _dot(a: tuple, b: tuple) -> float:
@@ -87,47 +84,27 @@ def optimize_batched(problem: BatchProblem, initial: BatchValues, params: Solver
                     if lin_change >= 0.0:
                         new_values = trial = problem.retract(values, delta, out=trial)
                         new_error = problem.error(new_values)
-                        cost_change = error - new_error
-                        if lin_change > _EPS * old_linear:
-                            fidelity = cost_change / lin_change
-                            success = fidelity > p.min_model_fidelity
-                        if abs(cost_change) < p.relative_error_tol * error:
-                            stop_search = True
+                        success, stop_search, fidelity = trial_verdict(p, error, new_error, lin_change, old_linear)
                 if success:
                     values, trial = new_values, values
                     error = new_error
-                    if p.use_fixed_lambda_factor:
-                        lam = lam / factor
-                    else:
-                        lam = lam * max(1.0 / 3.0, 1.0 - (2.0 * fidelity - 1.0) ** 3)
-                        factor = 2.0 * factor
-                    lam = max(p.lambda_lower_bound, lam)
+                    lam, factor = next_lambda(p, lam, factor, True, fidelity)
                     iterations += 1
                     inner += 1
                     break
                 if stop_search:
                     break
-                lam *= factor
+                lam, factor = next_lambda(p, lam, factor, False, fidelity)
                 inner += 1
-                if not p.use_fixed_lambda_factor:
-                    factor *= 2.0
                 if lam >= p.lambda_upper_bound:
                     reason = "lambda reached lambda_upper_bound"
                     break
         result.errors.append(error)
         if progress is not None:
             progress(iterations, error)
-        if iterations >= p.max_iterations:
-            reason = reason or "max_iterations"
-            converged = _check_convergence(p, current, error)[0] and not reason.startswith("lambda")
+        stop, converged, reason = outer_verdict(p, iterations, current, error, reason)
+        if stop:
             break
-        converged, why = _check_convergence(p, current, error)
-        if converged or not math.isfinite(current):
-            reason = reason or why or "error not finite"
-            if reason.startswith("lambda"):
-                converged = False
-            break
-        reason = ""
     result.values, result.error = values, error
     result.iterations, result.inner_iterations, result.lambda_ = iterations, inner, lam
     result.converged, result.reason = bool(converged), reason

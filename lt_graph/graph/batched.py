@@ -1157,21 +1157,9 @@ class BatchProblem:
             gvalues = self._other_values(values)
             error += self.other.error(gvalues)
             linear += self._scatter_other(gvalues, system, self.n_prior_factors if measurement_only else 0)
-        for group in self.groups:
-            if group.is_state and chain_done:
-                continue
-            rot, trans = self._pose(group, values.border)
-            latency, offset = self._scalars(group, values.border)
-            if group.is_state:
-                D, B, g = system.chain_diagonal, system.chain_border, system.chain_gradient
-            else:
-                D, B, g = system.point_diagonal, system.point_border, system.point_gradient
-            e, lin = _accumulate_readings(group.kind, group.is_state, group.target, self._local(group, values),
-                                          group.ideal, group.present, group.whiten, rot, trans, latency, offset,
-                                          self._columns(group), self.robust_code, self.robust_k, True,
-                                          D, B, g, system.border, system.border_gradient)
-            error += e
-            linear += lin
+        e, lin = self._accumulate_groups(values, system, True, skip_states=chain_done)
+        error += e
+        linear += lin
         if not chain_done:
             if n > 1:
                 motion_error = _accumulate_motion(values.states, *self._motion, *_CT_INDEX, True,
@@ -1200,18 +1188,14 @@ class BatchProblem:
             raise NotPositiveDefinite(f"epoch {bad}: pivot not positive")
         return system, linear + lin
 
-    def _run(self, values: BatchValues, system: ArrowSystem | None, measurement_only: bool = False
-             ) -> tuple[float, float]:
-        jacobians = system is not None
-        if system is None:
-            system = _EMPTY
+    def _accumulate_groups(self, values: BatchValues, system: ArrowSystem, jacobians: bool,
+                           skip_states: bool = False) -> tuple[float, float]:
+        """Every batched reading group into ``system`` (``skip_states``: the point groups only, the fused pass
+        takes the states'): ``(error, linearised error at zero)``."""
         error = linear = 0.0
-        if len(self.epoch_keys) > 1:
-            motion_error = _accumulate_motion(values.states, *self._motion, *_CT_INDEX, jacobians,
-                                              system.chain_diagonal, system.chain_next, system.chain_gradient)
-            error += motion_error
-            linear += motion_error
         for group in self.groups:
+            if group.is_state and skip_states:
+                continue
             rot, trans = self._pose(group, values.border)
             latency, offset = self._scalars(group, values.border)
             if group.is_state:
@@ -1224,6 +1208,22 @@ class BatchProblem:
                                           D, B, g, system.border, system.border_gradient)
             error += e
             linear += lin
+        return error, linear
+
+    def _run(self, values: BatchValues, system: ArrowSystem | None, measurement_only: bool = False
+             ) -> tuple[float, float]:
+        jacobians = system is not None
+        if system is None:
+            system = _EMPTY
+        error = linear = 0.0
+        if len(self.epoch_keys) > 1:
+            motion_error = _accumulate_motion(values.states, *self._motion, *_CT_INDEX, jacobians,
+                                              system.chain_diagonal, system.chain_next, system.chain_gradient)
+            error += motion_error
+            linear += motion_error
+        e, lin = self._accumulate_groups(values, system, jacobians)
+        error += e
+        linear += lin
         if self.other.size():
             gvalues = self._other_values(values)
             if not jacobians:
@@ -1308,16 +1308,7 @@ class BatchProblem:
             whitened = self.evaluate(group, values, jacobians=False)["whitened"]
             out[group.rows] = np.where(group.present > 0, whitened, np.nan)
         if self.other_reading_index:
-            gvalues = self._other_values(values)
-            present = ~np.isnan(self.log.readings())
-            for row, index in self.other_reading_index.items():
-                factor = self.other.at(index)
-                whitened = np.asarray(factor.noiseModel().unweightedWhiten(np.asarray(factor.unwhitenedError(gvalues),
-                                                                                     float)), float)
-                if whitened.size == int(present[row].sum()):
-                    out[row, present[row]] = whitened
-                else:
-                    out[row, : whitened.size] = whitened
+            whitened_factor_rows(self.other, self.other_reading_index, self._other_values(values), self.log, out)
         return out
 
     def gtsam_values(self, values: BatchValues) -> gtsam.Values:
@@ -1328,6 +1319,21 @@ class BatchProblem:
         for j, key in self.point_keys.items():
             out.insert(key, values.points[self.point_index[j]])
         return out
+
+
+def whitened_factor_rows(graph: gtsam.NonlinearFactorGraph, factor_of_row: dict, values: gtsam.Values, log: Log,
+                         out: np.ndarray) -> None:
+    """``out[row]``: the whitened residual of each GTSAM reading factor ``graph.at(factor_of_row[row])`` (robust
+    weights not applied), in the row's present components, or a 3-D point residual as it is."""
+    present = ~np.isnan(log.readings())
+    for row, index in factor_of_row.items():
+        factor = graph.at(index)
+        whitened = np.asarray(factor.noiseModel().unweightedWhiten(np.asarray(factor.unwhitenedError(values), float)),
+                              float)
+        if whitened.size == int(present[row].sum()):
+            out[row, present[row]] = whitened
+        else:
+            out[row, : whitened.size] = whitened
 
 
 _EMPTY = ArrowSystem.zeros(0, DIMENSION, 0, 3, 0)

@@ -46,7 +46,7 @@ from ..types import Log, Scene
 from . import keys as K
 from .arrow import ArrowSystem, NotPositiveDefinite
 from .batch_solver import optimize_batched
-from .batched import BatchValues
+from .batched import BatchValues, whitened_factor_rows
 from .build import ModelGraph, build, plane_factor, reading_factor, row_covariances, scene_unknowns
 from .marginals import StructuredMarginals
 from .model_observability import _named_maps, gauge_directions
@@ -594,16 +594,7 @@ class CalibrationProblem:
             _, we, _, _ = group.evaluate(values.points, values.border, False)
             out[group.rows, :we.shape[1]] = we
         if self.other_reading_index:
-            gvalues = self._other_values(values)
-            present = ~np.isnan(self.log.readings())
-            for row, index in self.other_reading_index.items():
-                factor = self.other.at(index)
-                whitened = np.asarray(factor.noiseModel().unweightedWhiten(np.asarray(factor.unwhitenedError(gvalues),
-                                                                                     float)), float)
-                if whitened.size == int(present[row].sum()):
-                    out[row, present[row]] = whitened
-                else:
-                    out[row, : whitened.size] = whitened
+            whitened_factor_rows(self.other, self.other_reading_index, self._other_values(values), self.log, out)
         return out
 
     def gtsam_values(self, values: BatchValues) -> gtsam.Values:

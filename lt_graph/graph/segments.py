@@ -26,7 +26,6 @@ the coordinator over the whole log (see ``docs/performance.md`` for what a 24-ho
 
 from __future__ import annotations
 
-import math
 import time
 
 import gtsam
@@ -36,7 +35,7 @@ from ..types import Log, Scene
 from .arrow import NotPositiveDefinite, _border_inverse, _border_solve, _chain_border_solve, _chain_marginals
 from .arrow import ArrowSystem, _back_chain, _factor_chain, _schur
 from .batched import BatchProblem
-from .solver import SolverParams, SolverResult, _check_convergence
+from .solver import SolverParams, SolverResult, next_lambda, outer_verdict, trial_verdict
 
 __all__ = ["SegmentWorker", "SegmentedProblem", "segment_bounds", "optimize_segmented"]
 
@@ -295,39 +294,29 @@ def optimize_segmented(problem: SegmentedProblem, params: SolverParams | None = 
             except NotPositiveDefinite:
                 ok = False
             success = stop_search = False
+            fidelity = 0.0
             if ok:
                 lin_change = -0.5 * gdot + 0.5 * lam * sq
                 if lin_change >= 0.0:
-                    cost_change = error - new_error
-                    if lin_change > np.finfo(float).eps * old_linear:
-                        success = cost_change / lin_change > p.min_model_fidelity
-                    if abs(cost_change) < p.relative_error_tol * error:
-                        stop_search = True
+                    success, stop_search, fidelity = trial_verdict(p, error, new_error, lin_change, old_linear)
             if success:
                 problem.accept(border)
                 error = new_error
-                lam = max(p.lambda_lower_bound, lam / factor)
+                lam, factor = next_lambda(p, lam, factor, True, fidelity)
                 iterations += 1
                 inner += 1
                 break
             if stop_search:
                 break
-            lam *= factor
+            lam, factor = next_lambda(p, lam, factor, False, fidelity)
             inner += 1
             if lam >= p.lambda_upper_bound:
                 reason = "lambda reached lambda_upper_bound"
                 break
         result.errors.append(error)
-        if iterations >= p.max_iterations:
-            reason = reason or "max_iterations"
-            converged = _check_convergence(p, current, error)[0] and not reason.startswith("lambda")
+        stop, converged, reason = outer_verdict(p, iterations, current, error, reason)
+        if stop:
             break
-        converged, why = _check_convergence(p, current, error)
-        if converged or not math.isfinite(current):
-            reason = reason or why or "error not finite"
-            converged = converged and not reason.startswith("lambda")
-            break
-        reason = ""
     result.error, result.iterations, result.inner_iterations, result.lambda_ = error, iterations, inner, lam
     result.converged, result.reason = bool(converged), reason
     result.seconds = time.perf_counter() - start

@@ -250,6 +250,47 @@ def _solve(system: gtsam.GaussianFactorGraph, plan: _Plan):
         raise
 
 
+def trial_verdict(p: SolverParams, error: float, new_error: float, lin_change: float, old_linear: float
+                  ) -> tuple[bool, bool, float]:
+    """GTSAM's test of one damped step with a non-negative linearised decrease: ``(success, stop the lambda
+    search, model fidelity)``."""
+    success = stop_search = False
+    fidelity = 0.0
+    cost_change = error - new_error
+    if lin_change > _EPS * old_linear:
+        fidelity = cost_change / lin_change
+        success = fidelity > p.min_model_fidelity
+    if abs(cost_change) < p.relative_error_tol * error:
+        stop_search = True
+    return success, stop_search, fidelity
+
+
+def next_lambda(p: SolverParams, lam: float, factor: float, success: bool, fidelity: float) -> tuple[float, float]:
+    """``(lambda, factor)`` after an accepted (fixed factor or Nielsen's update, at least the lower bound) or a
+    rejected step."""
+    if success:
+        if p.use_fixed_lambda_factor:
+            lam = lam / factor
+        else:
+            lam = lam * max(1.0 / 3.0, 1.0 - (2.0 * fidelity - 1.0) ** 3)
+            factor = 2.0 * factor
+        return max(p.lambda_lower_bound, lam), factor
+    return lam * factor, factor if p.use_fixed_lambda_factor else 2.0 * factor
+
+
+def outer_verdict(p: SolverParams, iterations: int, current: float, error: float, reason: str
+                  ) -> tuple[bool, bool, str]:
+    """``NonlinearOptimizer::defaultOptimize``'s stop after an outer iteration: ``(stop, converged, reason)``."""
+    if iterations >= p.max_iterations:
+        reason = reason or "max_iterations"
+        return True, _check_convergence(p, current, error)[0] and not reason.startswith("lambda"), reason
+    converged, why = _check_convergence(p, current, error)
+    if converged or not math.isfinite(current):
+        reason = reason or why or "error not finite"
+        return True, converged and not reason.startswith("lambda"), reason
+    return False, False, ""
+
+
 def optimize(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, params: SolverParams | None = None,
              callback: Callable[[int, float, float], None] | None = None) -> SolverResult:
     """Minimise ``graph.error`` from ``initial`` (not modified) by LM or GN, driven from Python.
@@ -308,29 +349,17 @@ def optimize(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, params: S
                     if lin_change >= 0.0:
                         new_values = values.retract(delta)
                         new_error = graph.error(new_values)
-                        cost_change = error - new_error
-                        if lin_change > _EPS * old_lin:
-                            fidelity = cost_change / lin_change
-                            success = fidelity > p.min_model_fidelity
-                        if abs(cost_change) < p.relative_error_tol * error:
-                            stop_search = True
+                        success, stop_search, fidelity = trial_verdict(p, error, new_error, lin_change, old_lin)
                 if success:
                     values, error = new_values, new_error
-                    if p.use_fixed_lambda_factor:
-                        lam = lam / factor
-                    else:
-                        lam = lam * max(1.0 / 3.0, 1.0 - (2.0 * fidelity - 1.0) ** 3)
-                        factor = 2.0 * factor
-                    lam = max(p.lambda_lower_bound, lam)
+                    lam, factor = next_lambda(p, lam, factor, True, fidelity)
                     iterations += 1
                     inner += 1
                     break
                 if stop_search:
                     break
-                lam *= factor
+                lam, factor = next_lambda(p, lam, factor, False, fidelity)
                 inner += 1
-                if not p.use_fixed_lambda_factor:
-                    factor *= 2.0
                 if lam >= p.lambda_upper_bound:
                     reason = "lambda reached lambda_upper_bound"
                     break
@@ -338,17 +367,9 @@ def optimize(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, params: S
         result.errors.append(error)
         if callback is not None:
             callback(iterations, current, error)
-        if iterations >= p.max_iterations:
-            reason = reason or "max_iterations"
-            converged = _check_convergence(p, current, error)[0] and not reason.startswith("lambda")
+        stop, converged, reason = outer_verdict(p, iterations, current, error, reason)
+        if stop:
             break
-        converged, why = _check_convergence(p, current, error)
-        if converged or not math.isfinite(current):
-            reason = reason or why or "error not finite"
-            if reason.startswith("lambda"):
-                converged = False
-            break
-        reason = ""
     result.values, result.error = values, error
     result.iterations, result.inner_iterations, result.lambda_ = iterations, inner, lam
     result.converged, result.reason = bool(converged), reason
