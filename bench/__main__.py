@@ -26,6 +26,7 @@ BENCHMARKS = {
     "replay": "bench.replay",
     "calibration_peer": "bench.calibration_peer",
     "robust": "bench.robust",
+    "noise": "bench.noise",
 }
 
 

@@ -9,6 +9,8 @@ The public API (:mod:`lt_graph.api`)::
     result = lt.smooth(log, scene)                       # path, parameters, covariance(), warnings, write()
     cal = lt.calibrate(log, scene)                       # the same, plus cal.observability
     obs = lt.observability(log, scene)                   # rank, condition number, named null space
+    val = lt.validate(log, scene, folds=5)                # held-out NIS against chi-square: validation.json
+    result = lt.smooth(log, scene, noise="estimate")      # the noise estimated from the log, each with its sigma
     replay = lt.Replay(scene, lag_s=0.5)                 # replay.push(rows) -> epochs that left the window
 
 Data flow: ``lt_graph.io`` reads files into the data types of ``lt_graph.types`` (SI inside);
@@ -28,7 +30,7 @@ _memory.configure()  # before any large array: see lt_graph.memory
 # ``factors/`` does) does not pull in the graph layer that builds on ``factors/`` (no import cycle), and
 # ``lt-graph --help`` does not load GTSAM
 _EXPORTS = {
-    "read": "api", "import_file": "api", "starter_scene": "api", "smooth": "api", "calibrate": "api", "observability": "api", "Result": "api",
+    "read": "api", "import_file": "api", "starter_scene": "api", "smooth": "api", "calibrate": "api", "observability": "api", "validate": "api", "Result": "api",
     "ObservabilityResult": "api", "Replay": "replay.memory", "InputError": "errors",
     "Log": "types", "Scene": "types", "TrackerSpec": "types", "PlaneSpec": "types", "PathEstimate": "types",
     "ParameterEstimate": "types", "ParameterSet": "types",

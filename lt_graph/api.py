@@ -36,7 +36,7 @@ from .io.parameters import write_parameters
 from .io.path import write_path
 from .types import Log, ParameterSet, PathEstimate, Scene
 
-__all__ = ["read", "import_file", "starter_scene", "smooth", "calibrate", "observability", "Result",
+__all__ = ["read", "import_file", "starter_scene", "smooth", "calibrate", "observability", "validate", "Result",
            "ObservabilityResult"]
 
 
@@ -110,6 +110,8 @@ class Result:
     scene: Scene = field(repr=False)
     kind: str = "smooth"  # "smooth" | "calibrate"
     options: object = field(default=None, repr=False)  # the smoother's or calibration's options
+    # the noise estimated from the log (lt_graph.graph.noise_estimation.NoiseEstimate) when ``noise="estimate"``
+    noise_estimate: object = field(default=None, repr=False)
 
     @property
     def points(self) -> dict[str, np.ndarray] | None:
@@ -137,9 +139,12 @@ class Result:
         matrix = np.asarray(self.details.covariance, float)
         return matrix[np.ix_(rows, rows)]
 
-    def write(self, out_dir: str | os.PathLike, *, title: str | None = None) -> list[Path]:
+    def write(self, out_dir: str | os.PathLike, *, title: str | None = None, held_out: bool = True) -> list[Path]:
         """``path.csv`` (smooth), ``parameters.json``, ``observability.json`` (calibrate), ``report.html``;
-        each written to a temporary name and renamed.  Returns the paths written."""
+        each written to a temporary name and renamed.  Returns the paths written.
+
+        ``held_out``: the smooth report's held-out check (:func:`lt_graph.graph.validation.held_out_check`:
+        every tenth epoch left out and predicted; one more smooth of nine tenths of the log)."""
         from .report.html import Report
 
         from .report.smoothing import log_notes_section
@@ -162,6 +167,15 @@ class Result:
             report = Report(title or f"lt-graph smooth: {source}", f"Joint batch smoothing of {source}.")
             log_notes_section(report, self.log, source)
             smoother_sections(report, self.details, source)
+            if held_out and self.path is not None and len(self.path) >= 20:
+                from .graph.validation import held_out_check
+                from .report.validation import held_out_section
+
+                held_out_section(report, held_out_check(self.log, self.scene, self.options))
+        if self.noise_estimate is not None:
+            from .report.noise import noise_section
+
+            noise_section(report, self.noise_estimate, source)
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         written = []
@@ -223,25 +237,63 @@ def starter_scene(log: Log, *, instrument: str | None = None) -> str:
 
 def smooth(log: Log, scene: Scene, *, strategy: str = "viterbi", robust: str | None = None,
            gap_epoch_s: float | None = None, progress: bool = False, segments: int | None = None,
-           scheduler=None, options=None) -> Result:
+           scheduler=None, noise="scene", options=None) -> Result:
     """Joint batch smoothing of the path and every unknown of the scene, with marginals.
 
     ``strategy``: how the motion modes are chosen (``viterbi`` or ``imm``); ``robust``: a robust loss
     on the readings (``huber`` / ``cauchy``); ``gap_epoch_s``: path epochs at most that far apart through
     beam breaks; ``segments``: solve over that many segments of the path (the same solution;
     :mod:`lt_graph.graph.segments`); ``scheduler``: a dask.distributed address or ``Client`` to run the
-    segments on; ``options``: a full :class:`lt_graph.graph.smoother.SmootherOptions` (the keywords
-    above override its fields).
+    segments on; ``noise``: ``"scene"`` (the scene's sigmas, the log's own per-reading noise), ``"estimate"``
+    (estimated from the log first, :func:`lt_graph.graph.noise_estimation.estimate_noise`: every estimate with
+    its sigma joins ``parameters``), a :class:`~lt_graph.models.noise.NoiseModel`, or the path of an earlier
+    ``parameters.json`` holding one; ``options``: a full :class:`lt_graph.graph.smoother.SmootherOptions`
+    (the keywords above override its fields).
     """
     from .graph.smoother import SmootherOptions, smooth as smooth_graph
 
     options = replace(options or SmootherOptions(), strategy=strategy, robust=robust, gap_epoch_s=gap_epoch_s,
                       progress=progress, segments=segments, scheduler=scheduler)
     log = resolve_readings(log, scene)
+    options, estimate = _with_noise(log, scene, noise, options)
     result = smooth_graph(log, scene, options)
+    parameters = result.parameters
+    if estimate is not None:
+        parameters = ParameterSet(tuple(parameters.parameters) + tuple(estimate.parameters), parameters.rms_whitened,
+                                  parameters.residual_count, {**parameters.extra, "noise": estimate.to_json()})
+        result.parameters = parameters
     observability = ObservabilityResult.of(result.observability) if result.observability is not None else None
-    return Result(result.path, result.parameters, tuple(result.warnings), observability, result, log, scene,
-                  options=options)
+    return Result(result.path, parameters, tuple(result.warnings) + tuple(estimate.notes if estimate else ()),
+                  observability, result, log, scene, options=options, noise_estimate=estimate)
+
+
+def _noise_model(log: Log, scene: Scene, noise, options, **estimate_options):
+    """``(NoiseModel or None, NoiseEstimate or None)`` for the ``noise`` keyword of :func:`smooth`."""
+    from .models.noise import NoiseModel, noise_model_from_parameters
+
+    if noise is None or (isinstance(noise, str) and noise == "scene"):
+        return None, None
+    if isinstance(noise, NoiseModel):
+        return noise, None
+    if isinstance(noise, str) and noise == "estimate":
+        from .graph.noise_estimation import estimate_noise
+
+        estimate = estimate_noise(log, scene, options, **estimate_options)
+        return estimate.model, estimate
+    if isinstance(noise, (str, os.PathLike)):
+        from .io.parameters import read_parameters
+
+        model = noise_model_from_parameters(read_parameters(noise), scene)
+        if model is None:
+            raise InputError(str(noise), "holds no noise estimate (no T1.sigma_range_m, T1.sigma_time_s, "
+                             "motion.psd.*: a parameters.json of smooth --noise estimate)")
+        return model, None
+    raise ValueError(f"noise must be 'scene', 'estimate', a NoiseModel or a parameters.json path, got {noise!r}")
+
+
+def _with_noise(log: Log, scene: Scene, noise, options):
+    model, estimate = _noise_model(log, scene, noise, options)
+    return (options if model is None else replace(options, noise=model)), estimate
 
 
 def _require_static(log: Log) -> None:
@@ -252,21 +304,52 @@ def _require_static(log: Log) -> None:
 
 
 def calibrate(log: Log, scene: Scene, *, procedure: str = "one-shot", measurements: str = "angles-and-distance",
-              progress: bool = False, options=None) -> Result:
+              progress: bool = False, noise="scene", options=None) -> Result:
     """Self-calibration from static readings of points (Zhuang et al. section 3): tracker poses, beam-length
     offsets, alignment or mirror parameters, planes known or free, and the points themselves.
 
-    ``procedure``: ``one-shot`` or ``two-stage``; ``measurements``: ``angles-and-distance`` or ``distance``.
+    ``procedure``: ``one-shot`` or ``two-stage``; ``measurements``: ``angles-and-distance`` or ``distance``;
+    ``noise``: as :func:`smooth`'s (``"estimate"``: the readings' Gaussian noise per tracker and component
+    estimated on the one-shot graph of the points, then given to the calibration as each reading's own
+    sigmas; the Student-t and the time-stamp term are the kinematic smoother's).
     """
     from .graph.calibration import CalibrationOptions, calibrate as calibrate_graph
+    from .graph.smoother import SmootherOptions
 
     _require_static(log)
     log = resolve_readings(log, scene)
     options = replace(options or CalibrationOptions(), procedure=procedure, measurements=measurements,
                       progress=progress)
+    model, estimate = _noise_model(log, scene, noise, SmootherOptions(progress=progress), heavy_tails="gaussian",
+                                   timing=False) if noise != "scene" else (None, None)
+    if model is not None:
+        log = model.with_reading_sigmas(log, scene)
     result = calibrate_graph(log, scene, options)
-    return Result(None, result.parameters, tuple(result.warnings), ObservabilityResult.of(result.observability),
-                  result, log, scene, kind="calibrate", options=options)
+    parameters = result.parameters
+    if estimate is not None:
+        parameters = ParameterSet(tuple(parameters.parameters) + tuple(estimate.parameters), parameters.rms_whitened,
+                                  parameters.residual_count, {**parameters.extra, "noise": estimate.to_json()})
+        result.parameters = parameters
+    return Result(None, parameters, tuple(result.warnings) + tuple(estimate.notes if estimate else ()),
+                  ObservabilityResult.of(result.observability), result, log, scene, kind="calibrate", options=options,
+                  noise_estimate=estimate)
+
+
+def validate(log: Log, scene: Scene, *, folds: int = 5, noise="scene", gap_epoch_s: float | None = None,
+             robust: str | None = None, progress: bool = False, options=None):
+    """Validation without truth: K-fold held-out prediction of the readings, their NIS against chi-square
+    (:mod:`lt_graph.graph.validation`).  ``noise``: as :func:`smooth`'s (``"estimate"``: once on the whole
+    log, every fold with it).  Returns a :class:`~lt_graph.graph.validation.ValidationResult`: ``.statistics``
+    (nis_mean, nis_median, nis_p95, dof, n, per speed band), ``.verdict``, ``.write(out_dir)``
+    (validation.json, report.html)."""
+    from .graph.smoother import SmootherOptions
+    from .graph.validation import validate as run_validation
+
+    options = replace(options or SmootherOptions(), gap_epoch_s=gap_epoch_s, robust=robust)
+    log = resolve_readings(log, scene)
+    model, _ = _noise_model(log, scene, noise, replace(options, progress=progress))
+    return run_validation(log, scene, folds=folds, noise="scene" if model is None else model, options=options,
+                          progress=progress)
 
 
 def observability(log: Log, scene: Scene, *, measurements: str = "angles-and-distance") -> ObservabilityResult:

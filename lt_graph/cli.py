@@ -161,7 +161,7 @@ def _smooth(args) -> None:
 
     log, scene = api.read(args.log, args.scene)
     result = api.smooth(log, scene, strategy=args.strategy, robust=args.robust, gap_epoch_s=args.gap_epochs,
-                        progress=True, segments=args.segments, scheduler=args.scheduler)
+                        progress=True, segments=args.segments, scheduler=args.scheduler, **_noise_keyword(args))
     _warn(result.warnings)
     out = Path(args.out)
     written = result.write(out, title=f"lt-graph smooth: {args.log}")
@@ -178,10 +178,56 @@ def _calibrate(args) -> None:
     from . import api
 
     log, scene = api.read(args.log, args.scene)
-    result = api.calibrate(log, scene, procedure=args.procedure, measurements=args.measurements, progress=True)
+    result = api.calibrate(log, scene, procedure=args.procedure, measurements=args.measurements, progress=True,
+                           **_noise_keyword(args))
     _warn(result.warnings)
     for path in result.write(args.out, title=f"lt-graph calibrate: {args.log}"):
         print(path)
+
+
+def _noise_keyword(args) -> dict:
+    """``{"noise": args.noise}`` for ``--noise estimate``; nothing for the default (the scene's noise), which is what
+    the API does without the keyword."""
+    return {"noise": args.noise} if args.noise != "scene" else {}
+
+
+def _validate(args) -> None:
+    import numpy as np
+
+    from . import api
+
+    log, scene = api.read(args.log, args.scene)
+    epochs = len(np.unique(log.time_s[log.kinematic])) if log.kinematic.any() else int((~log.kinematic).sum())
+    if args.folds > epochs:
+        raise InputError("--folds", f"{args.folds} folds of {epochs} {'epochs' if log.kinematic.any() else 'readings'}"
+                         f": at most {epochs}")
+    result = _validate_call(log, scene, folds=args.folds, noise=args.noise, gap_epoch_s=args.gap_epochs,
+                            robust=args.robust, progress=True)
+    s = result.statistics
+    if s["n"]:
+        print(f"lt-graph: validate: {s['n']} held-out readings (dof {s['dof']}): mean NIS {s['nis_mean']:.3f} "
+              f"(chi-square {s['chi2_mean']:.3g}), median {s['nis_median']:.3f} ({s['chi2_median']:.3g}), 95th "
+              f"percentile {s['nis_p95']:.3f} ({s['chi2_p95']:.3g}): {result.verdict}", file=sys.stderr)
+    for path in result.write(args.out, title=f"lt-graph validate: {args.log}"):
+        print(path)
+
+
+def _validate_call(log, scene, **keywords):
+    """``api.validate`` with the CLI's keywords (folds, noise, gap_epoch_s, robust, progress)."""
+    from . import api
+
+    run = getattr(api, "validate", None)
+    if run is None:  # TODO api.validate: drop this shim once lt_graph.api.validate forwards to the graph layer
+        run = _validate_shim
+    return run(log, scene, **keywords)
+
+
+def _validate_shim(log, scene, *, folds, noise, gap_epoch_s, robust, progress):  # TODO api.validate
+    from .graph.smoother import SmootherOptions
+    from .graph.validation import validate
+
+    return validate(log, scene, folds=folds, noise=noise,
+                    options=SmootherOptions(gap_epoch_s=gap_epoch_s, robust=robust), progress=progress)
 
 
 def _observability(args) -> None:
@@ -199,8 +245,13 @@ def _replay(args) -> None:
     from .replay import ReplayOptions, replay
 
     smoother = SmootherOptions(progress=False, robust=args.robust, gap_epoch_s=args.gap_epochs)
+    extra = {}
+    if args.noise_from is not None:
+        if not Path(args.noise_from).is_file():
+            raise InputError(args.noise_from, "no such file")
+        extra["noise_from"] = args.noise_from
     summary = replay(args.log, args.scene, args.lag, args.out, args.parameters,
-                     ReplayOptions(smoother=smoother, settle_max_s=args.warm_up_max, engine=args.engine))
+                     ReplayOptions(smoother=smoother, settle_max_s=args.warm_up_max, engine=args.engine), **extra)
     print(summary.path)
     if summary.parameters_path is not None:
         print(summary.parameters_path)
@@ -238,6 +289,24 @@ def _fault_arguments(p, robust_note: str) -> None:
     p.add_argument("--gap-epochs", type=_positive_float, metavar="SECONDS",
                    help="epochs without readings at most SECONDS apart inside longer gaps (beam breaks): path.csv "
                    "then has rows, and sigmas, through them (default: none, a gap is one motion interval)")
+
+
+def _noise_argument(p) -> None:
+    p.add_argument("--noise", choices=("scene", "estimate"), default="scene",
+                   help="the reading noise: the scene's sigmas (and the log's own per-reading noise; default), or "
+                   "estimated from the log itself (each tracker's sigmas, the time-stamp term, the motion densities; "
+                   "written to parameters.json with their sigmas)")
+
+
+def _fold_count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer of at least 2, got {text}") from None
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"must be an integer of at least 2 (each fold holds out 1/K of the epochs), "
+                                         f"got {text}")
+    return value
 
 
 def _positive_float(text: str) -> float:
@@ -359,6 +428,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "unknowns: the same solution, the memory of one segment per worker)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="run the segments on this dask.distributed scheduler "
                    "(default: 2 segments per worker thread unless --segments)")
+    _noise_argument(p)
     p.set_defaults(run=_smooth)
 
     p = commands.add_parser("calibrate", help="static / multi-beam self-calibration: parameters.json, "
@@ -375,7 +445,25 @@ def build_parser() -> argparse.ArgumentParser:
                    "and beam-length offsets)")
     p.add_argument("--measurements", choices=("angles-and-distance", "distance"), default="angles-and-distance",
                    help="use the angles as measurements (default) or the distances only (fig. 7 against fig. 8)")
+    _noise_argument(p)
     p.set_defaults(run=_calibrate)
+
+    p = commands.add_parser("validate", help="held-out validation of the stated uncertainty, without truth: "
+                            "validation.json, report", description="K-fold validation without truth: each fold "
+                            "holds out the readings of every K-th epoch (interleaved; static points: one of a point's "
+                            "readings where the point keeps enough others), smooths the rest with an epoch at each "
+                            "held-out stamp, and predicts each held-out reading with its covariance (the smoothed "
+                            "marginal through the reading Jacobian, plus the reading noise). The NIS of every "
+                            "held-out reading against chi-square (mean, median, 95th percentile, overall and per "
+                            "speed band), a QQ plot and a verdict: validation.json and report.html.")
+    p.add_argument("log")
+    p.add_argument("--scene", required=True)
+    p.add_argument("--out", required=True, help="output folder (created if missing)")
+    p.add_argument("--folds", type=_fold_count, default=5, metavar="K",
+                   help="the number of folds, at least 2 and at most the log's epochs (default 5)")
+    _noise_argument(p)
+    _fault_arguments(p, " in every fold")
+    p.set_defaults(run=_validate)
 
     p = commands.add_parser("observability", help="observability.json of a static log without solving",
                             description="Rank, condition number, singular values and named null space of the "
@@ -402,6 +490,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder (created if missing)")
     p.add_argument("--parameters", help="parameters.json of an earlier smooth / calibrate run: the instruments' "
                    "values and covariances as priors")
+    p.add_argument("--noise-from", metavar="PARAMETERS_JSON",
+                   help="parameters.json of an earlier smooth / calibrate --noise estimate run: the reading noise "
+                   "and motion densities estimated there instead of the scene's")
     p.add_argument("--engine", choices=("batched", "isam2"), default="batched",
                    help="the window: re-solved from flat arrays (batched, default; static points, Leica-corrected "
                    "and gimbal-mirror trackers use isam2) or updated incrementally in ISAM2")

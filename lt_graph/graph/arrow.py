@@ -346,6 +346,29 @@ def _chain_marginals(D, E, X, border_covariance, index, out):
 
 
 @njit(cache=True)
+def _chain_marginals_lag(D, E, X, border_covariance, out, lag):
+    """:func:`_chain_marginals` over every component, and ``lag[k] = Sigma_{k+1,k}``: the selected inversion's
+    ``U = Sigma_{k+1} M_k L_k^-1`` of the step (``Sigma_{k+1,k} = -U`` on the chain) plus the border's
+    ``X_{k+1} S^-1 X_k^T``."""
+    n, s, nb = D.shape[0], D.shape[1], X.shape[2]
+    index = np.arange(s)
+    nxt, sigma, z = np.zeros((s, s)), np.zeros((s, s)), np.empty((s, s))
+    t, u, xs = np.empty((s, s)), np.empty((s, s)), np.empty((s, nb))
+    mt = np.zeros((s, s))
+    for k in range(n - 1, -1, -1):
+        if k < n - 1:
+            mt[:, :] = E[k].T
+        _marginal_epoch(D[k], mt, k < n - 1, nxt, X[k], border_covariance, index, out[k], z, sigma, t, u, xs)
+        if k < n - 1:  # xs = X_k S^-1 after the step
+            for i in range(s):
+                for j in range(s):
+                    acc = -u[i, j]
+                    for c in range(nb):
+                        acc += X[k + 1, i, c] * xs[j, c]
+                    lag[k, i, j] = acc
+
+
+@njit(cache=True)
 def _point_marginals(D, X, border_covariance, out):
     s = D.shape[1]
     eye = np.eye(s)
@@ -477,6 +500,30 @@ class ArrowSystem:
             _point_border_solve(self.point_diagonal, self.point_border)
             _point_marginals(self.point_diagonal, self.point_border, border_covariance, points)
         return chain, points, border_covariance
+
+
+def joint_marginals(system: "ArrowSystem") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """At ``lambda = 0``: every epoch's whole covariance block (N, s, s), the lag-one blocks
+    ``Sigma_{k+1,k}`` (N-1, s, s), every point's (P, p, p) and the border's (b, b): what an expectation over
+    an interval's two states needs (the noise estimation's redundancies, :mod:`lt_graph.graph.noise_estimation`).
+    Needs the stored coupling blocks (``chain_next``)."""
+    if system.coupling is not None:
+        raise ValueError("joint marginals need the stored coupling blocks (a log of at most "
+                         "STORE_COUPLING_BYTES of them)")
+    _, _, schur, _ = system._eliminate(0.0)
+    border_covariance = _border_inverse(schur)
+    n, s = system.chain_diagonal.shape[:2]
+    chain = np.empty((n, s, s))
+    lag = np.empty((max(n - 1, 0), s, s))
+    points = np.empty(system.point_diagonal.shape)
+    if n:
+        _chain_border_solve(system.chain_diagonal, system.chain_next, system.chain_border)
+        _chain_marginals_lag(system.chain_diagonal, system.chain_next, system.chain_border, border_covariance, chain,
+                             lag)
+    if len(points):
+        _point_border_solve(system.point_diagonal, system.point_border)
+        _point_marginals(system.point_diagonal, system.point_border, border_covariance, points)
+    return chain, lag, points, border_covariance
 
 
 def _border_solve(schur: np.ndarray, rhs: np.ndarray) -> np.ndarray:

@@ -79,6 +79,7 @@ def optimize_batched(problem: BatchProblem, initial: BatchValues, params: Solver
                     delta = None
                 success = stop_search = False
                 new_values = None
+                fidelity = 0.0  # unused by a rejected step's lambda update (a failed factorisation's too)
                 if delta is not None:
                     lin_change = -0.5 * gradient_step + 0.5 * lam * _dot(delta, delta)
                     if lin_change >= 0.0:

@@ -780,10 +780,13 @@ class BatchProblem:
     def __init__(self, log: Log, scene: Scene, initial_states: np.ndarray | None, interval_modes, motion:
                  MotionSettings | None, initial_points: dict[int, np.ndarray] | None = None, *,
                  robust: str | None = None, robust_k: float | None = None, angles: bool = True,
-                 gap_epoch_s: float | None = None, epoch_times: np.ndarray | None = None, priors: bool = True):
+                 gap_epoch_s: float | None = None, epoch_times: np.ndarray | None = None, priors: bool = True,
+                 extra_epoch_times: np.ndarray | None = None, reading_covariances: np.ndarray | None = None):
         """``epoch_times``: the epochs given (a segment of a longer chain, :mod:`lt_graph.graph.segments`: every
         kinematic stamp of ``log`` must be one of them) instead of :func:`epochs_of`; ``priors=False``: without
-        the scene's priors and the first state's (a segment after the first)."""
+        the scene's priors and the first state's (a segment after the first); ``extra_epoch_times``,
+        ``reading_covariances``: as :func:`lt_graph.graph.build.build`'s."""
+        self._reading_covariances = reading_covariances
         self.log, self.scene, self.motion = log, scene, motion
         self.with_priors = priors
         self.robust, self.robust_code = robust, ROBUST_CODES[robust]
@@ -800,7 +803,7 @@ class BatchProblem:
         self.border_dim = int(sum(self.border_dims))
 
         if epoch_times is None:
-            times, epoch = epochs_of(log, gap_epoch_s)
+            times, epoch = epochs_of(log, gap_epoch_s, extra_epoch_times)
         else:
             times = np.asarray(epoch_times, float)
             epoch = np.full(len(log), -1, np.int64)
@@ -834,7 +837,8 @@ class BatchProblem:
     def _group_readings(self, angles: bool) -> None:
         log, scene, parts = self.log, self.scene, self.parts
         readings = log.readings()
-        covariances = row_covariances(log, scene, readings)
+        covariances = row_covariances(log, scene, readings) if self._reading_covariances is None \
+            else np.asarray(self._reading_covariances, float)
         self.groups: list[ReadingGroup] = []
         other_rows = []
         batched = batched_kinds()

@@ -63,7 +63,7 @@ class DeferredModelGraph(ModelGraph):
             o = self._options
             self._built = build(self._problem.log, self._problem.scene, self._states, self.interval_modes or None,
                                 self._problem.motion, self._points, robust=o.robust, robust_k=o.robust_k,
-                                gap_epoch_s=o.gap_epoch_s)
+                                gap_epoch_s=o.gap_epoch_s, extra_epoch_times=o.extra_epoch_times)
         return self._built
 
     @property
@@ -91,8 +91,13 @@ def smooth_batched(log: Log, scene: Scene, options):
     motion, filtered, states, modes, points = initial_guess(log, scene, options, seconds)
     start = time.perf_counter()
     _say(options, f"building the batched graph ({len(log)} readings)")
-    problem = BatchProblem(log, scene, states, modes, motion, points, robust=options.robust,
-                           robust_k=options.robust_k, gap_epoch_s=options.gap_epoch_s)
+    if options.noise is not None:
+        problem = noise_problem(log, scene, options, options.noise, BatchValues(states, np.zeros((0, 3)), None),
+                                modes, points=points)
+    else:
+        problem = BatchProblem(log, scene, states, modes, motion, points, robust=options.robust,
+                               robust_k=options.robust_k, gap_epoch_s=options.gap_epoch_s,
+                               extra_epoch_times=options.extra_epoch_times)
     seconds["build"] = time.perf_counter() - start
 
     start = time.perf_counter()
@@ -102,6 +107,12 @@ def smooth_batched(log: Log, scene: Scene, options):
                   f"{problem.border_dim} instrument unknown components")
     result = optimize_batched(problem, problem.initial, params)
     solves = [result]
+    if options.noise is not None and _timing(options.noise) and n_epochs:
+        # the time-stamp term follows the velocity: the filter's first, the smoothed one from here on
+        problem = noise_problem(log, scene, options, options.noise, result.values, problem.interval_modes,
+                                points=points)
+        result = optimize_batched(problem, result.values, params, overwrite=True)
+        solves.append(result)
     if n_epochs > 1 and options.strategy == "viterbi" and scene.motion is not None:
         for _ in range(options.passes):
             _say(options, "re-estimating the modes from the smoothed states (Viterbi)")
@@ -118,6 +129,10 @@ def smooth_batched(log: Log, scene: Scene, options):
     model = DeferredModelGraph(problem, states, points, options)
     full_values = lambda: problem.gtsam_values(values)
     marginals = None
+    if options.noise is not None and options.noise.dof is not None:
+        # a Student-t's weights are no information: the marginals (and the residuals) of its expected one
+        problem = noise_problem(log, scene, options, options.noise, values, problem.interval_modes, points=points,
+                                for_marginals=True)
     if options.marginals:
         _say(options, "marginal covariances")
         marginals = structured_marginals(problem, values)
@@ -153,6 +168,55 @@ def smooth_batched(log: Log, scene: Scene, options):
                           seconds, observability, warnings)
 
 
+def _timing(noise) -> bool:
+    return any(t.sigma_time_s > 0.0 for t in noise.trackers.values())
+
+
+def noise_problem(log: Log, scene: Scene, options, noise, values: BatchValues, modes, *, points=None,
+                  for_marginals: bool = False) -> BatchProblem:
+    """The batched problem of ``log`` under a :class:`~lt_graph.models.noise.NoiseModel`: each row's ``R``
+    (its time-stamp term at the velocities of ``values.states``), the motion densities of ``noise``.
+
+    A Student-t (``noise.dof = nu``) is solved as its iteratively reweighted least squares: GTSAM's Cauchy
+    loss with ``k^2 = nu + p`` on the covariance ``R nu / (nu + p)`` has the weight ``(nu + p) / (nu + d2)`` of
+    the t's EM (Lange, Little & Taylor 1989, eq. 3; ``p = 3`` components) and its negative log-likelihood up
+    to a constant.  ``for_marginals``: the Gaussian of the t's expected (Fisher) information instead,
+    ``R (nu + p + 2) / (nu + p)`` (Lange et al. section 3), for marginals and redundancies: the weights at
+    the solution are not information.
+    """
+    from ..models.motion import MODELS
+    from .smoother import motion_settings
+
+    motion = motion_settings(scene, options)
+    states = values.states
+    if log.kinematic.any() and len(states):
+        times, row_epoch = _row_epochs(log, options)
+        velocity = np.zeros((len(log), 3))
+        rows = row_epoch >= 0
+        velocity[rows] = states[row_epoch[rows]][:, MODELS["ct"].velocity_index]
+    else:
+        velocity = np.zeros((len(log), 3))
+    covariances = noise.reading_covariances(log, scene, velocity)
+    robust, robust_k = options.robust, options.robust_k
+    if noise.dof is not None:
+        p = 3.0
+        if for_marginals:
+            covariances = covariances * ((noise.dof + p + 2.0) / (noise.dof + p))
+            robust, robust_k = None, None
+        else:
+            covariances = covariances * (noise.dof / (noise.dof + p))
+            robust, robust_k = "cauchy", float(np.sqrt(noise.dof + p))
+    return BatchProblem(log, scene, states if len(states) else None, modes if len(states) else None, motion,
+                        points, robust=robust, robust_k=robust_k, gap_epoch_s=options.gap_epoch_s,
+                        extra_epoch_times=options.extra_epoch_times, reading_covariances=covariances)
+
+
+def _row_epochs(log: Log, options):
+    from .build import epochs_of
+
+    return epochs_of(log, options.gap_epoch_s, options.extra_epoch_times)
+
+
 def _client(scheduler):
     """``(client, the client if made here)``; an unreachable address is an input error (exit 2, no output)."""
     if scheduler is None:
@@ -182,6 +246,8 @@ def _smooth_segmented(log, scene, options, seconds, motion, filtered, states, mo
 
         raise InputError(log.source or "log", "--segments / --scheduler take kinematic logs: this one has static "
                          "points (a point read from several segments would couple them)")
+    if options.extra_epoch_times is not None:
+        raise ValueError("extra_epoch_times is not supported by the segmented solve")
     times, _ = observed_epochs(log, options.gap_epoch_s)
     n_segments = options.segments or max(1, 2 * (len(client.nthreads()) if client is not None else 1))
     start = time.perf_counter()

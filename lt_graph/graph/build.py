@@ -115,15 +115,21 @@ def _vector_prior(values: np.ndarray, names: Sequence[str], sigmas: dict) -> tup
     return sigma, tuple(name for name in names if name in sigmas)
 
 
-def epochs_of(log: Log, gap_epoch_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def epochs_of(log: Log, gap_epoch_s: float | None = None, extra_times: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
     """Distinct stamps of the kinematic rows and each kinematic row's epoch index.
 
     With ``gap_epoch_s``, an interval between stamps longer than that gets epochs without
     readings, equally spaced at most ``gap_epoch_s`` apart (see :func:`fill_gaps`).
+    ``extra_times``: epochs at these times too, read or not (the times of held-out readings, where
+    :mod:`lt_graph.graph.validation` predicts them); they join the stamps before the gaps are filled.
     """
     rows = np.flatnonzero(log.kinematic)
     stamps, inverse = np.unique(log.time_s[rows], return_inverse=True)
     epoch = np.full(len(log), -1, np.int64)
+    if extra_times is not None and len(extra_times):
+        stamps = np.union1d(stamps, np.asarray(extra_times, float))
+        inverse = np.searchsorted(stamps, log.time_s[rows])
     times = stamps if gap_epoch_s is None else fill_gaps(stamps, gap_epoch_s)
     epoch[rows] = inverse if len(times) == len(stamps) else np.searchsorted(times, stamps)[inverse]
     return times, epoch
@@ -262,7 +268,8 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None = None,
           interval_modes: Sequence[str] | None = None, motion: MotionSettings | None = None,
           initial_points: dict[int, np.ndarray] | None = None, *, robust: str | None = None,
           robust_k: float | None = None, initial_state_sigmas: np.ndarray | None = None, angles: bool = True,
-          gap_epoch_s: float | None = None, noise_values: gtsam.Values | None = None) -> ModelGraph:
+          gap_epoch_s: float | None = None, noise_values: gtsam.Values | None = None,
+          extra_epoch_times: np.ndarray | None = None, reading_covariances: np.ndarray | None = None) -> ModelGraph:
     """The whole graph; ``initial_states`` (n_epochs, 10), ``interval_modes`` (n_epochs - 1) and ``motion``
     for kinematic logs, ``initial_points`` (point index -> (3,)) for static points (default: the origin).
 
@@ -270,7 +277,9 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None = None,
     a gimbal-mirror tracker's angles still place the beam on its mirror (the distance sphere, eq. 21).
     ``gap_epoch_s``: epochs without readings inside longer intervals (:func:`epochs_of`); ``initial_states``
     then has one row per epoch of ``epochs_of(log, gap_epoch_s)``.
-    ``noise_values``: see :func:`scene_unknowns`.
+    ``noise_values``: see :func:`scene_unknowns`.  ``extra_epoch_times``: see :func:`epochs_of`.
+    ``reading_covariances`` (n_rows, 3, 3): every row's noise instead of :func:`row_covariances` (a noise
+    model estimated from the data, :mod:`lt_graph.models.noise`).
     """
     parts = scene_unknowns(scene, noise_values)
     graph = gtsam.NonlinearFactorGraph()
@@ -279,7 +288,7 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None = None,
     priors = list(range(graph.size()))
 
     # ---------------------------------------------------------------- epochs and motion
-    times, epoch = epochs_of(log, gap_epoch_s)
+    times, epoch = epochs_of(log, gap_epoch_s, extra_epoch_times)
     epoch_keys = [K.state(k) for k in range(len(times))]
     motion_indices: list[int] = []
     modes = list(interval_modes or [])
@@ -311,7 +320,7 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None = None,
     # ---------------------------------------------------------------- readings
     reading_indices, reading_rows = [], []
     readings = log.readings()
-    covariances = row_covariances(log, scene, readings)
+    covariances = row_covariances(log, scene, readings) if reading_covariances is None else reading_covariances
     triples = readings.tolist()
     tracker_of, point_of, epoch_of, face_of = log.tracker.tolist(), log.point.tolist(), epoch.tolist(), log.face.tolist()
     setups = [parts.tracker(tid) for tid in log.tracker_ids]

@@ -102,6 +102,12 @@ class SmootherOptions:
     sigma_switch: float = 5.0
     max_iterations: int = 30
     gap_epoch_s: float | None = None  # epochs (path rows) at most this far apart inside longer gaps
+    # epochs at these times too, read or not (held-out readings' times, lt_graph.graph.validation): the motion
+    # model treats them as observed epochs (their intervals keep their modes, unlike a beam break's)
+    extra_epoch_times: np.ndarray | None = None
+    # the reading noise and motion densities to smooth with (lt_graph.models.noise.NoiseModel, as
+    # lt_graph.graph.noise_estimation estimates it) instead of the scene's sigmas, psd and the jerk floor
+    noise: object = None
     manoeuvre_margin_s: float = 0.02  # CV intervals this close to a CA / CT stretch take its mode (docstring)
     marginals: bool = True
     progress: bool = True
@@ -166,11 +172,15 @@ def initial_states(times: np.ndarray, filtered: PathEstimate) -> np.ndarray:
     return states
 
 
-def observed_epochs(log: Log, gap_epoch_s: float | None) -> tuple[np.ndarray, np.ndarray]:
-    """The epochs (:func:`~lt_graph.graph.build.epochs_of`) and which of them have readings."""
-    times, epoch = epochs_of(log, gap_epoch_s)
+def observed_epochs(log: Log, gap_epoch_s: float | None, extra_times: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The epochs (:func:`~lt_graph.graph.build.epochs_of`) and which of them have readings (or are one of
+    ``extra_times``: held out, not blind)."""
+    times, epoch = epochs_of(log, gap_epoch_s, extra_times)
     observed = np.zeros(len(times), bool)
     observed[epoch[epoch >= 0]] = True
+    if extra_times is not None and len(extra_times):
+        observed[np.searchsorted(times, np.asarray(extra_times, float))] = True
     return times, observed
 
 
@@ -266,6 +276,14 @@ def _anchored_rows(log: Log, scene: Scene) -> Log:
 def motion_settings(scene: Scene, options: SmootherOptions) -> MotionSettings | None:
     if scene.motion is None:
         return None
+    noise = options.noise
+    if noise is not None and noise.psd:  # densities estimated from the data: taken as they are
+        psd = dict(scene.motion.psd)
+        psd.update(noise.psd)
+        for name in MODE_NAMES:
+            psd.setdefault(name, psd.get("ca", 1.0))
+        psd.update(options.psd or {})
+        return MotionSettings(psd, options.turn_rate_psd, options.sigma_idle, options.sigma_switch)
     psd = dict(scene.motion.psd)
     for name in MODE_NAMES:
         psd.setdefault(name, psd.get("ca", 1.0))
@@ -306,7 +324,8 @@ def reestimated_modes(states: np.ndarray, times: np.ndarray, motion: MotionSetti
     modes = widen_manoeuvres(viterbi_modes(state_costs(states, times, motion), scene.motion.transition_matrix,
                                            scene.motion.models), times, options.manoeuvre_margin_s)
     if options.gap_epoch_s is not None:
-        modes = gap_modes(modes, observed_epochs(log, options.gap_epoch_s)[1], scene.motion.models)
+        modes = gap_modes(modes, observed_epochs(log, options.gap_epoch_s, options.extra_epoch_times)[1],
+                          scene.motion.models)
     return modes
 
 
@@ -360,7 +379,7 @@ def _reweighed(model: ModelGraph, log: Log, scene: Scene, values: gtsam.Values, 
     points = {j: np.asarray(values.atPoint3(key), float) for j, key in model.point_keys.items()}
     return build(log, scene, states, model.interval_modes if model.epoch_keys else None, motion, points,
                  robust=options.robust, robust_k=options.robust_k, gap_epoch_s=options.gap_epoch_s,
-                 noise_values=values)
+                 noise_values=values, extra_epoch_times=options.extra_epoch_times)
 
 
 def _solve(model: ModelGraph, values: gtsam.Values, options: SmootherOptions) -> SolverResult:
@@ -391,7 +410,7 @@ def prepare(log: Log, scene: Scene, options: SmootherOptions, seconds: dict | No
     start = time.perf_counter()
     _say(options, f"building the graph ({len(log)} readings)")
     model = build(log, scene, states, modes, motion, points, robust=options.robust, robust_k=options.robust_k,
-                  gap_epoch_s=options.gap_epoch_s)
+                  gap_epoch_s=options.gap_epoch_s, extra_epoch_times=options.extra_epoch_times)
     seconds["build"] = time.perf_counter() - start
     return model, motion, filtered, points
 
@@ -408,7 +427,7 @@ def initial_guess(log: Log, scene: Scene, options: SmootherOptions, seconds: dic
         _say(options, "IMM front end: initial path and modes")
         filtered = run_filter(_anchored_rows(log, scene), scene, "imm",
                               FilterOptions(turn_rate_psd=options.turn_rate_psd, progress=options.progress))
-        times, observed = observed_epochs(log, options.gap_epoch_s)
+        times, observed = observed_epochs(log, options.gap_epoch_s, options.extra_epoch_times)
         states = initial_states(times, filtered)
         modes = widen_manoeuvres(imm_modes(times, filtered), times, options.manoeuvre_margin_s)
         if not observed.all():  # epochs without readings (gap_epoch_s)

@@ -29,6 +29,9 @@ class Simulation:
     truth: Truth
     truth_parameters: ParameterSet
     notes: tuple[str, ...] = ()
+    #: the readings' true noise (:class:`lt_graph.sim.noise.ReadingNoiseTruth`, one or per tracker id) when a
+    #: scenario was given one; None: the scene's own white Gaussian noise
+    noise: object = None
 
 
 def write_simulation(out: str | os.PathLike, simulation: Simulation) -> list[Path]:

@@ -31,6 +31,8 @@ the start and the end; one tracker reads it at 1 kHz.  The numbers, and why:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from ..io.log import Log
@@ -39,7 +41,8 @@ from ..io.scene import MotionSpec, Scene, TrackerSpec
 from ..io.truth import Truth
 from ..models.readings import TrackerPose
 from . import Simulation
-from .readings import spherical_readings
+from .noise import ReadingNoiseTruth, known_trackers, noise_parameters, truth_for
+from .readings import noisy_spherical_readings
 from .trajectory import Arc, Dwell, Line, Move, SpeedProfile, Trajectory
 
 EDGE_M = 0.40
@@ -116,25 +119,49 @@ def scene() -> Scene:
     return Scene((tracker,), (), motion)
 
 
-def simulate(seed: int = 0, duration_scale: float = 1.0, laps: int = 1, rate_scale: float = 1.0) -> Simulation:
+def laps_for(readings: int, rate_hz: float) -> int:
+    """The fewest laps of the path that hold ``readings`` readings at ``rate_hz``."""
+    if int(readings) != readings or readings < 2:
+        raise ValueError(f"readings must be an integer >= 2, got {readings!r}")
+    laps = 1
+    while np.floor(cube_trajectory(laps=laps).duration * rate_hz) + 1 < readings:
+        laps += 1
+    return laps
+
+
+def simulate(seed: int = 0, duration_scale: float = 1.0, laps: int = 1, rate_scale: float = 1.0, *,
+             noise: ReadingNoiseTruth | Mapping[str, ReadingNoiseTruth] | None = None,
+             readings: int | None = None) -> Simulation:
     """Simulate the cube run with noise and latency drawn from ``seed`` (``laps`` times round, for long logs;
-    ``rate_scale``: the tracker's rate as a share of ``RATE_HZ``, for Monte Carlo campaigns over the whole path)."""
+    ``rate_scale``: the tracker's rate as a share of ``RATE_HZ``, for Monte Carlo campaigns over the whole path).
+
+    ``noise``: the readings' true noise (:class:`lt_graph.sim.noise.ReadingNoiseTruth`, or a mapping
+    ``{"T1": ...}``); the scene still states the nominal sigmas, the truth parameters carry the true ones.
+    ``readings``: exactly that many readings, the path repeated as often as needed (instead of ``laps`` and
+    ``duration_scale``; 100,000 readings at 1 kHz: four laps, 0.1 s to simulate)."""
+    known_trackers(noise, ("T1",))
     rng = np.random.default_rng(seed)
-    trajectory = cube_trajectory(laps=laps)
     rate_hz = scaled_rate(RATE_HZ, rate_scale)
-    count = int(np.floor(trajectory.duration * duration_scale * rate_hz)) + 1
+    if readings is not None:
+        if laps != 1 or duration_scale != 1.0:
+            raise ValueError("give readings, or laps and duration_scale, not both")
+        laps = laps_for(readings, rate_hz)
+    trajectory = cube_trajectory(laps=laps)
+    count = int(np.floor(trajectory.duration * duration_scale * rate_hz)) + 1 if readings is None else int(readings)
     stamps = np.arange(count) / rate_hz
     latency = float(rng.normal(0.0, LATENCY_SIGMA_S))
     the_scene = scene()
     tracker = the_scene.trackers[0]  # the reference: its frame is the world frame
-    range_m, azimuth, zenith = spherical_readings(trajectory, stamps, latency, TrackerPose.of(tracker),
-                                                  tracker.measurement_sigmas, rng)
+    range_m, azimuth, zenith = noisy_spherical_readings(trajectory, stamps, latency, TrackerPose.of(tracker),
+                                                        tracker.measurement_sigmas, truth_for(noise, "T1"), rng)
     log = Log(stamps, np.zeros(count, np.int32), ("T1",), range_m=range_m, azimuth_rad=azimuth, zenith_rad=zenith)
     truth_position, truth_velocity, _, truth_mode = trajectory.sample(stamps)
     truth = Truth(stamps, truth_position, truth_velocity, truth_mode)
-    parameters = ParameterSet((ParameterEstimate("T1.latency_s", latency),))
+    parameters = ParameterSet((ParameterEstimate("T1.latency_s", latency),) + noise_parameters(noise, (tracker,)))
     notes = (
         f"cube edge {EDGE_M} m at {CUBE_ORIGIN_M.tolist()} m, {SPEED_M_S} m/s, {ACCELERATION_M_S2} m/s^2, "
         f"{rate_hz:g} Hz, noise range {SIGMA_RANGE_M} m, angles {SIGMA_ANGLE_RAD} rad",
     )
-    return Simulation("cube", seed, log, the_scene, truth, parameters, notes)
+    if noise is not None:
+        notes += ("the scene states the nominal noise; the true reading noise is in truth_parameters.json",)
+    return Simulation("cube", seed, log, the_scene, truth, parameters, notes, noise=noise)

@@ -21,6 +21,7 @@ tracker's pose and latency are unknowns of the graph, and its readings interleav
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 
 import numpy as np
@@ -32,7 +33,8 @@ from ..io.truth import Truth
 from ..io.units import to_rad
 from ..models.readings import TrackerPose
 from . import Simulation, cube
-from .readings import spherical_readings
+from .noise import ReadingNoiseTruth, known_trackers, noise_parameters, truth_for
+from .readings import noisy_spherical_readings
 
 T2_POSITION_M = np.array([7.6, 2.0, 0.3])
 T2_RPY_DEG = np.array([0.3, -0.4, 215.0])
@@ -45,12 +47,25 @@ PRIOR_POSITION_M = 5e-3
 PRIOR_ROTATION_DEG = 0.2
 
 
-def simulate(seed: int = 0, duration_scale: float = 1.0, rate_scale: float = 1.0) -> Simulation:
+def simulate(seed: int = 0, duration_scale: float = 1.0, rate_scale: float = 1.0, *, laps: int = 1,
+             noise: ReadingNoiseTruth | Mapping[str, ReadingNoiseTruth] | None = None,
+             readings: int | None = None) -> Simulation:
     """Simulate the two-tracker run (module docstring); ``rate_scale`` scales both trackers' rates (the truth
-    stays on the 1 kHz grid)."""
+    stays on the 1 kHz grid); ``laps``: the cube path run that many times (as in ``cube``).
+
+    ``noise``: the readings' true noise, one :class:`lt_graph.sim.noise.ReadingNoiseTruth` for both trackers
+    or a mapping ``{"T1": ..., "T2": ...}`` (a tracker left out keeps the plain noise); the scene states the
+    nominal sigmas, the truth parameters carry the true ones.  ``readings``: exactly that many rows of both
+    trackers together, the path repeated as often as needed (instead of ``laps`` and ``duration_scale``)."""
+    known_trackers(noise, ("T1", "T2"))
     rng = np.random.default_rng(seed)
     rates = {"T1": cube.scaled_rate(cube.RATE_HZ, rate_scale), "T2": cube.scaled_rate(T2_RATE_HZ, rate_scale)}
-    trajectory = cube.cube_trajectory()
+    if readings is not None:
+        if laps != 1 or duration_scale != 1.0:
+            raise ValueError("give readings, or laps and duration_scale, not both")
+        # rows by time t: about t * (r1 + r2) + 2; one reading's period of margin, trimmed below
+        laps = cube.laps_for(int(np.ceil(readings * rates["T1"] / (rates["T1"] + rates["T2"]))) + 2, rates["T1"])
+    trajectory = cube.cube_trajectory(laps=laps)
     duration = trajectory.duration * duration_scale
     reference = cube.scene().trackers[0]
     t2_true = TrackerSpec(
@@ -62,13 +77,20 @@ def simulate(seed: int = 0, duration_scale: float = 1.0, rate_scale: float = 1.0
                "T2": float(rng.normal(T2_LATENCY_S, T2_LATENCY_SPREAD_S))}
     stamps = {"T1": np.arange(int(np.floor(duration * rates["T1"])) + 1) / rates["T1"],
               "T2": T2_START_S + np.arange(int(np.floor((duration - T2_START_S) * rates["T2"])) + 1) / rates["T2"]}
-    readings = {tracker.id: spherical_readings(trajectory, stamps[tracker.id], latency[tracker.id],
-                                               TrackerPose.of(tracker), tracker.measurement_sigmas, rng)
-                for tracker in (reference, t2_true)}
+    if readings is not None:  # the first ``readings`` rows in time (the two trackers' stamps never coincide)
+        if len(stamps["T1"]) + len(stamps["T2"]) < readings:
+            raise ValueError(f"readings={readings} is more than the path holds at these rates")
+        last = np.sort(np.concatenate([stamps["T1"], stamps["T2"]]))[int(readings) - 1]
+        stamps = {k: v[v <= last] for k, v in stamps.items()}
+        duration = float(last) + 1.0 / cube.RATE_HZ  # the truth's grid reaches past the last reading
+    values = {tracker.id: noisy_spherical_readings(trajectory, stamps[tracker.id], latency[tracker.id],
+                                                   TrackerPose.of(tracker), tracker.measurement_sigmas,
+                                                   truth_for(noise, tracker.id), rng)
+              for tracker in (reference, t2_true)}
     time_s = np.concatenate([stamps["T1"], stamps["T2"]])
     which = np.concatenate([np.zeros(len(stamps["T1"]), np.int32), np.ones(len(stamps["T2"]), np.int32)])
     order = np.argsort(time_s, kind="stable")
-    column = lambda k: np.concatenate([readings["T1"][k], readings["T2"][k]])[order]  # noqa: E731
+    column = lambda k: np.concatenate([values["T1"][k], values["T2"][k]])[order]  # noqa: E731
     log = Log(time_s[order], which[order], ("T1", "T2"), range_m=column(0), azimuth_rad=column(1), zenith_rad=column(2))
 
     guess = replace(
@@ -88,7 +110,9 @@ def simulate(seed: int = 0, duration_scale: float = 1.0, rate_scale: float = 1.0
         ParameterEstimate("T2.position_m", T2_POSITION_M.copy()),
         ParameterEstimate("T2.rotation_rpy_deg", T2_RPY_DEG.copy()),
         ParameterEstimate("T2.latency_s", latency["T2"]),
-    ))
+    ) + noise_parameters(noise, (reference, t2_true)))
     notes = (f"T1 at the origin, {rates['T1']:g} Hz; T2 at {T2_POSITION_M.tolist()} m, {rates['T2']:g} Hz from "
              f"{T2_START_S} s; the cube path of 'simulate cube'",)
-    return Simulation("twotrackers", seed, log, scene, truth, parameters, notes)
+    if noise is not None:
+        notes += ("the scene states the nominal noise; the true reading noise is in truth_parameters.json",)
+    return Simulation("twotrackers", seed, log, scene, truth, parameters, notes, noise=noise)

@@ -92,3 +92,25 @@ def test_a_factorised_system_cannot_be_reused():
     system.solve(0.1)
     with pytest.raises(RuntimeError, match="factorised"):
         system.solve(0.1)
+
+
+@pytest.mark.parametrize("n,p,b", [(7, 4, 5), (9, 0, 0), (2, 1, 3)])
+def test_joint_marginals_give_the_lag_one_blocks_of_the_dense_inverse(n, p, b):
+    from lt_graph.graph.arrow import joint_marginals
+
+    rng = np.random.default_rng(7 * n + p + b)
+    s, q = 10, 3
+    system, h, _ = _random_system(rng, n, s, p, q, b)
+    chain, lag, points, border = joint_marginals(system)
+    inverse = np.linalg.inv(h)
+    scale = np.abs(inverse).max()
+    for k in range(n):
+        sl = slice(k * s, (k + 1) * s)
+        assert np.allclose(chain[k], inverse[sl, sl], rtol=1e-9, atol=1e-12 * scale)
+        if k + 1 < n:
+            nxt = slice((k + 1) * s, (k + 2) * s)
+            assert np.allclose(lag[k], inverse[nxt, sl], rtol=1e-9, atol=1e-12 * scale)
+    for i in range(p):
+        sl = slice(n * s + i * q, n * s + (i + 1) * q)
+        assert np.allclose(points[i], inverse[sl, sl], rtol=1e-9, atol=1e-12 * scale)
+    assert np.allclose(border, inverse[n * s + p * q:, n * s + p * q:], rtol=1e-9, atol=1e-12 * scale)

@@ -1,0 +1,114 @@
+"""The noise estimated from the data, and validation without truth: the targets of the noise estimation.
+
+* **Noise levels 0.3x to 3x** of what the scene states (one draw per component, log-uniform, seeded), the
+  cube path at 1 kHz: the estimated sigmas against the truth, in % and in units of their own sigma;
+  the smoothed path's ANEES (d = 3) with the estimated noise against its 95 % band.
+* **Heavy tails and speed-dependent noise** (Student-t readings; time-stamp jitter, Ulrich eq. 20-21):
+  held-out NIS with the noise estimated (``validate --noise estimate``), overall and per speed band.
+* **Cost**: ``validate`` with 5 folds against one ``smooth`` of the same log, same run.
+
+``python -m bench noise`` (``--quick``: 20k readings).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy import stats
+
+from .harness import note, print_table
+
+
+def _simulate(readings: int, seed: int, noise):
+    from lt_graph.sim import cube
+
+    return cube.simulate(seed, readings=readings, noise=noise)
+
+
+def _truth_sigmas(sim) -> dict[str, float]:
+    return {p.name: float(p.value) for p in sim.truth_parameters.parameters if ".sigma_" in p.name
+            or p.name.endswith("noise_dof")}
+
+
+def anees_band(n_epochs: int, d: int = 3, correlation_epochs: float = 1.0) -> tuple[float, float]:
+    """The 95 % band of a mean NEES over ``n_epochs`` (chi-square, ``d`` dof, about ``n / correlation``
+    independent terms)."""
+    m = max(1.0, n_epochs / correlation_epochs)
+    return float(stats.chi2.ppf(0.025, d * m) / m), float(stats.chi2.ppf(0.975, d * m) / m)
+
+
+def levels(readings: int, seeds=(11, 12, 13)) -> list[list]:
+    import lt_graph as lt
+    from lt_graph.graph.smoother import SmootherOptions, consistency
+    from lt_graph.sim.noise import ReadingNoiseTruth
+
+    rows = []
+    for seed in seeds:
+        truth = ReadingNoiseTruth.drawn(np.random.default_rng(seed), low=0.3, high=3.0)
+        sim = _simulate(readings, seed, truth)
+        start = time.perf_counter()
+        result = lt.smooth(sim.log, sim.scene, noise="estimate", options=SmootherOptions(progress=False))
+        seconds = time.perf_counter() - start
+        true = _truth_sigmas(sim)
+        errors = []
+        for name in ("T1.sigma_range_m", "T1.sigma_azimuth_rad", "T1.sigma_zenith_rad"):
+            est = result.parameters[name]
+            errors.append((name.split(".sigma_")[1], 100 * (est.value / true[name] - 1),
+                           (est.value - true[name]) / est.sigma))
+        nees = consistency(result.path, sim.truth.position_at(result.path.time_s))
+        low, high = anees_band(len(nees), correlation_epochs=50.0)
+        scales = ", ".join(f"{s:.2f}" for s in truth.scale)
+        rows.append([seed, scales] + [f"{e:+.2f} % ({z:+.1f} s)" for _, e, z in errors]
+                    + [f"{nees.mean():.3f}", f"[{low:.2f}, {high:.2f}]", f"{seconds:.0f}"])
+    return rows
+
+
+def held_out(readings: int) -> list[list]:
+    import lt_graph as lt
+    from lt_graph.sim.noise import ReadingNoiseTruth
+
+    cases = [("Student-t dof 4", ReadingNoiseTruth(dof=4.0)),
+             ("time-stamp jitter 20 us", ReadingNoiseTruth(sigma_time_s=20e-6)),
+             ("t dof 5 + jitter 20 us + 2x range", ReadingNoiseTruth(scale=(2.0, 1.0, 1.0), dof=5.0,
+                                                                      sigma_time_s=20e-6))]
+    rows = []
+    for name, truth in cases:
+        sim = _simulate(readings, 21, truth)
+        for noise in ("scene", "estimate"):
+            start = time.perf_counter()
+            result = lt.validate(sim.log, sim.scene, folds=5, noise=noise)
+            s = result.statistics
+            bands = "; ".join(f"{b} n={v['n']} mean {v['nis_mean']:.2f} p95 {v['nis_p95']:.2f}"
+                              for b, v in s["bands"].items() if v.get("n"))
+            rows.append([name, noise, s["n"], f"{s['nis_mean']:.3f}", f"{s['nis_p95']:.2f}", f"{s['chi2_p95']:.2f}",
+                         bands, result.verdict, f"{time.perf_counter() - start:.0f}"])
+    return rows
+
+
+def cost(readings: int) -> list[list]:
+    import lt_graph as lt
+
+    sim = _simulate(readings, 31, None)
+    start = time.perf_counter()
+    lt.smooth(sim.log, sim.scene)
+    one = time.perf_counter() - start
+    start = time.perf_counter()
+    lt.validate(sim.log, sim.scene, folds=5)
+    five = time.perf_counter() - start
+    return [[readings, f"{one:.1f}", f"{five:.1f}", f"{five / one:.2f}"]]
+
+
+def run(quick: bool = False) -> None:
+    readings = 20_000 if quick else 100_000
+    print_table(["seed", "true scale (r, az, zen)", "range", "azimuth", "zenith", "ANEES", "95 % band", "s"],
+                levels(readings, seeds=(11,) if quick else (11, 12, 13)))
+    note(f"Noise 0.3x-3x of the scene's, {readings} readings of the cube at 1 kHz: estimated sigma against the "
+         "truth (in % and in units of its own sigma), the path's ANEES with the estimated noise (band: "
+         "chi-square over the epochs, 50 epochs per independent term). Target: within 5 %, ANEES in the band.")
+    print_table(["noise", "model", "n", "NIS mean", "NIS p95", "chi2 p95", "per band", "verdict", "s"],
+                held_out(readings // 2))
+    note("Held-out NIS (5 folds) with the scene's noise and with the noise estimated. Target with the "
+         "estimate: mean in [2.7, 3.3], p95 within 25 % of chi-square's 7.81, in every speed band.")
+    print_table(["readings", "smooth [s]", "validate 5 folds [s]", "ratio"], cost(readings))
+    note("Cost of validate (5 folds) against one smooth of the same log, same run. Target: at most 6x.")

@@ -1,0 +1,556 @@
+"""The noise of a log estimated from the log: reading noise per tracker and component, the time-stamp
+uncertainty, the Student-t shape and the motion densities, each with its sigma.
+
+The model (:mod:`lt_graph.models.noise`): ``R_i = diag((a_c + b_c d_i)^2) + sigma_t^2 u_i u_i^T`` per reading
+(Ulrich eq. 19-21 in the reading's components), optionally Student-t with ``dof``; each motion mode's
+white-noise density ``q_m`` (Ulrich eq. 4-6: ``Q = q_m Qbar(dt)``).
+
+**Method: iterated variance-component estimation** (Förstner 1979; Koch, *Parameter Estimation and
+Hypothesis Testing in Linear Models*, 1999, section 3.6; as geodetic network adjustment estimates the
+variances of observation groups).  Each iteration smooths with the current noise, then
+
+* **readings**: every residual ``e_i`` of the smoothed solution is deflated by its redundancy,
+  ``e~_i = L_i (I - h_i)^{-1/2} L_i^{-1} e_i`` with ``L_i L_i^T = R_i`` and the leverage
+  ``h_i = L_i^{-1} J_i P J_i^T L_i^{-T}`` (``P`` the marginal covariance of the reading's epoch state or
+  point): for the linearised model ``E[e_i e_i^T] = R_i - J_i P J_i^T``, so ``E[e~_i e~_i^T] = R_i`` — the
+  matrix form of Förstner's redundancy numbers.  The parameters of ``R(theta)`` (and the Student-t
+  ``dof``) are then the maximum-likelihood fit of ``e~_i ~ N(0, R_i(theta))`` (or ``t_dof``), a few
+  unknowns over all readings (scipy's L-BFGS-B).  Their covariance is the sandwich
+  ``A^-1 B A^-1`` of that fit (``A`` its Hessian, ``B`` the sum of the per-reading score products),
+  which stays honest when the tails are heavier than the model;
+* **motion**: each mode's density by Förstner's update ``q_m <- q_m * sum |r_k|^2 / sum (d_k - tr h_k)``
+  over its intervals' psd-scaled whitened rows (``r_k``), ``h_k`` the rows' leverage from the joint
+  marginal of the interval's two states (:func:`lt_graph.graph.arrow.joint_marginals`); its sigma
+  ``q_m sqrt(2 / redundancy)``.
+
+The fixed point is the (restricted) maximum-likelihood estimate, EM's fixed point, reached in a few
+iterations because the deflated residuals are unbiased at any current value (EM's update converges at the
+rate of the leverages instead).  The Student-t is taken when it beats the Gaussian by a likelihood ratio
+above :data:`HEAVY_TAIL_LR` (its ``dof`` an extra unknown; one ``dof`` shared by the log's trackers).
+
+A log's resolution is a floor of its noise: each column's quantisation step (:mod:`lt_graph.io.resolution`)
+bounds ``a_c`` below by ``step / sqrt(12)`` (uniform rounding), stated in the result.
+
+Limits, stated where they matter: the leverages leave out the cross-covariance between a reading's state
+and the instrument unknowns (small for a long log; for a static calibration the dense path below has it);
+trackers whose rows carry their own per-reading noise keep it; readings of Leica-corrected and gimbal-mirror
+trackers are not estimated.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.optimize import minimize
+from scipy.special import gammaln
+
+from ..models.noise import COMPONENTS, NoiseModel, TrackerNoise, reading_distances, timing_directions
+from ..models.readings import instrument_of
+from ..types import Log, ParameterEstimate, Scene
+
+__all__ = ["NoiseEstimate", "estimate_noise", "HEAVY_TAIL_LR", "reading_statistics", "fit_reading_noise"]
+
+#: 2 (log L_t - log L_Gauss) above which the Student-t replaces the Gaussian (its one extra unknown's
+#: chi-square(1) at p = 0.0016, conservative for the many readings of a log)
+HEAVY_TAIL_LR = 10.0
+#: the Student-t's dof searched in [MIN_DOF, MAX_DOF] (below 2.5 the covariance is barely finite)
+MIN_DOF, MAX_DOF = 2.5, 200.0
+PSD_ROWS = {"cv": 6, "ca": 9, "ct": 9}  # the psd-scaled whitened rows of an interval (factors.switching)
+
+
+@dataclass
+class NoiseEstimate:
+    """What :func:`estimate_noise` found: the ``model`` to smooth with, every estimate with its sigma
+    (``parameters``: ``T1.sigma_range_m``, ``T1.sigma_time_s``, ``T1.noise_dof``, ``motion.psd.ca``, ...),
+    the resolution floors per tracker, the iterations' history and notes."""
+
+    model: NoiseModel
+    parameters: list[ParameterEstimate]
+    floors: dict[str, np.ndarray]
+    history: list[dict] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def to_json(self) -> dict:
+        return {"iterations": len(self.history), "floors": {t: [None if not np.isfinite(v) else float(v) for v in f]
+                                                            for t, f in self.floors.items()},
+                "notes": list(self.notes), "seconds": self.seconds}
+
+
+# ----------------------------------------------------------------------------------------- statistics
+
+@dataclass
+class ReadingStatistics:
+    """One tracker's readings at a solution: residual ``error`` (n, 3; absent 0), ``present`` (n, 3),
+    ``leverage`` ``J P J^T`` (n, 3, 3), ``distance`` (n,), timing direction ``u`` (n, 3)."""
+
+    tracker_id: str
+    kind: str
+    error: np.ndarray
+    present: np.ndarray
+    leverage: np.ndarray
+    distance: np.ndarray
+    direction: np.ndarray
+    _patterns: list | None = None
+
+    def patterns(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(components, rows)`` per pattern of present components (computed once)."""
+        if self._patterns is None:
+            patterns, inverse = np.unique(self.present, axis=0, return_inverse=True)
+            self._patterns = [(np.flatnonzero(pattern), np.flatnonzero(inverse.ravel() == p))
+                              for p, pattern in enumerate(patterns) if pattern.any()]
+        return self._patterns
+
+
+def reading_statistics(problem, values, chain_cov, point_cov) -> list[ReadingStatistics]:
+    """Residuals and leverages of every batched reading group at ``values`` (groups of a tracker joined)."""
+    from ..models.motion import MODELS
+
+    velocity_index = MODELS["ct"].velocity_index
+    by_tracker: dict[int, list] = {}
+    for group in problem.groups:
+        out = problem.evaluate(group, values)
+        jac = out["target_jacobian"]
+        cov = chain_cov[group.target] if group.is_state else point_cov[group.target]
+        leverage = np.einsum("nik,nkl,njl->nij", jac, cov, jac)
+        velocity = values.states[group.target][:, velocity_index] if group.is_state else np.zeros((len(group.rows), 3))
+        by_tracker.setdefault(group.tracker_index, []).append((group, out["error"], leverage, velocity))
+    stats = []
+    log, scene = problem.log, problem.scene
+    readings = log.readings()
+    for ti, parts in by_tracker.items():
+        tracker_id = log.tracker_ids[ti]
+        tracker = scene.tracker(tracker_id)
+        rows = np.concatenate([g.rows for g, *_ in parts])
+        present = np.concatenate([g.present for g, *_ in parts]) > 0
+        error = np.concatenate([e for _, e, _, _ in parts])
+        leverage = np.concatenate([h for _, _, h, _ in parts])
+        velocity = np.concatenate([v for *_, v in parts])
+        kind = "cartesian" if instrument_of(tracker).name == "cartesian" else "spherical"
+        stats.append(ReadingStatistics(tracker_id, kind, error, present, leverage,
+                                       reading_distances(tracker, readings[rows]),
+                                       timing_directions(tracker, readings[rows], velocity)))
+    return stats
+
+
+def _deflated(stats: ReadingStatistics, noise: TrackerNoise) -> np.ndarray:
+    """``e~ = L (I - h)^{-1/2} L^{-1} e`` per reading (module docstring), on its present components."""
+    cov = _model_covariances(stats, noise)
+    out = np.zeros_like(stats.error)
+    for idx, rows in stats.patterns():
+        r = cov[np.ix_(rows, idx, idx)]
+        lower = np.linalg.cholesky(r)
+        e = stats.error[np.ix_(rows, idx)]
+        inv_l = np.linalg.inv(lower)
+        eps = np.einsum("nij,nj->ni", inv_l, e)
+        h = np.einsum("nij,njk,nlk->nil", inv_l, stats.leverage[np.ix_(rows, idx, idx)], inv_l)
+        w, v = np.linalg.eigh(np.eye(len(idx)) - 0.5 * (h + np.swapaxes(h, 1, 2)))
+        w = np.clip(w, 0.05, 1.0)  # a reading almost alone on its unknowns says little about its noise
+        root = np.einsum("nij,nj,nkj->nik", v, 1.0 / np.sqrt(w), v)
+        out[np.ix_(rows, idx)] = np.einsum("nij,nj->ni", lower, np.einsum("nij,nj->ni", root, eps))
+    return out
+
+
+def _model_covariances(stats: ReadingStatistics, noise: TrackerNoise) -> np.ndarray:
+    sigma = noise.sigmas(stats.distance)
+    cov = np.zeros((len(sigma), 3, 3))
+    cov[:, [0, 1, 2], [0, 1, 2]] = sigma ** 2
+    if noise.sigma_time_s > 0.0:
+        u = stats.direction
+        cov += noise.sigma_time_s ** 2 * u[:, :, None] * u[:, None, :]
+    return cov
+
+
+# ----------------------------------------------------------------------------------------- the M-step
+
+@dataclass
+class _Layout:
+    """Which reading-noise unknowns a tracker has, and their scales (the fit works in units of them)."""
+
+    floor_scale: np.ndarray  # (3,) a_c scale, 0 for an absent component
+    per_metre: bool
+    timing: bool
+    lower: np.ndarray  # (3,) quantisation floors of a_c
+    distance_scale: float
+    time_scale: float
+
+    def size(self) -> int:
+        n_comp = int((self.floor_scale > 0).sum())
+        return n_comp * (2 if self.per_metre else 1) + (1 if self.timing else 0)
+
+    def unpack(self, x: np.ndarray) -> TrackerNoise:
+        comps = np.flatnonzero(self.floor_scale > 0)
+        a = np.zeros(3)
+        b = np.zeros(3)
+        a[comps] = x[:len(comps)] * self.floor_scale[comps]
+        at = len(comps)
+        if self.per_metre:
+            b[comps] = x[at:at + len(comps)] * self.floor_scale[comps] / self.distance_scale
+            at += len(comps)
+        t = float(x[at]) * self.time_scale if self.timing else 0.0
+        return TrackerNoise(tuple(a), tuple(b), t)
+
+    def pack(self, noise: TrackerNoise) -> np.ndarray:
+        comps = np.flatnonzero(self.floor_scale > 0)
+        x = list(np.asarray(noise.floor)[comps] / self.floor_scale[comps])
+        if self.per_metre:
+            x += list(np.asarray(noise.per_metre)[comps] * self.distance_scale / self.floor_scale[comps])
+        if self.timing:
+            x.append(noise.sigma_time_s / self.time_scale)
+        return np.asarray(x, float)
+
+    def bounds(self) -> list[tuple[float, float | None]]:
+        comps = np.flatnonzero(self.floor_scale > 0)
+        out = [(max(self.lower[c] / self.floor_scale[c], 1e-6), None) for c in comps]
+        if self.per_metre:
+            out += [(0.0, None)] * len(comps)
+        if self.timing:
+            out.append((0.0, None))
+        return out
+
+
+def _per_reading_nll(stats: ReadingStatistics, e: np.ndarray, noise: TrackerNoise, dof: float | None) -> np.ndarray:
+    """Each reading's negative log-likelihood of its deflated residual under ``noise`` (and ``dof``)."""
+    cov = _model_covariances(stats, noise)
+    out = np.zeros(len(e))
+    for idx, rows in stats.patterns():
+        r = cov[np.ix_(rows, idx, idx)]
+        sign, logdet = np.linalg.slogdet(r)
+        x = e[np.ix_(rows, idx)]
+        d2 = np.einsum("ni,ni->n", x, np.linalg.solve(r, x[:, :, None])[:, :, 0])
+        k = len(idx)
+        if dof is None:
+            out[rows] = 0.5 * (logdet + d2 + k * math.log(2 * math.pi))
+        else:
+            out[rows] = (0.5 * logdet - gammaln(0.5 * (dof + k)) + gammaln(0.5 * dof) + 0.5 * k * math.log(dof * math.pi)
+                         + 0.5 * (dof + k) * np.log1p(d2 / dof))
+        out[rows] = np.where(sign > 0, out[rows], np.inf)
+    return out
+
+
+def fit_reading_noise(stats: ReadingStatistics, e: np.ndarray, layout: _Layout, start: TrackerNoise,
+                      dof: float | None) -> tuple[TrackerNoise, float]:
+    """The maximum-likelihood ``TrackerNoise`` of deflated residuals ``e`` (and its total NLL)."""
+    def total(x):
+        value = float(np.sum(_per_reading_nll(stats, e, layout.unpack(x), dof)))
+        return value if math.isfinite(value) else 1e300
+
+    x0 = np.maximum(layout.pack(start), [lo for lo, _ in layout.bounds()])
+    if layout.timing and x0[-1] < 0.05:
+        x0[-1] = 0.05  # off the boundary, where the gradient of sigma_t^2 vanishes
+    best = minimize(total, x0, method="L-BFGS-B", bounds=layout.bounds(), options={"maxiter": 200, "ftol": 1e-12})
+    # the boundary start as well: sigma_t = 0 may be the better optimum
+    if layout.timing:
+        x1 = best.x.copy()
+        x1[-1] = 0.0
+        alt = minimize(total, x1, method="L-BFGS-B", bounds=layout.bounds(), options={"maxiter": 200, "ftol": 1e-12})
+        if alt.fun < best.fun:
+            best = alt
+    return layout.unpack(best.x), float(best.fun)
+
+
+def _sandwich(stats, e, layout: _Layout, noise: TrackerNoise, dof: float | None) -> np.ndarray:
+    """Covariance of the packed unknowns: ``A^-1 B A^-1`` by central differences of the per-reading NLL."""
+    x = layout.pack(noise)
+    m = len(x)
+    lower = np.array([lo for lo, _ in layout.bounds()])
+    step = 1e-3 * np.maximum(np.abs(x), 1e-2)
+    def scores(xx):
+        g = np.zeros((len(e), m))
+        for j in range(m):
+            hi, lo = xx.copy(), xx.copy()
+            hi[j] += step[j]
+            lo[j] = max(lo[j] - step[j], lower[j] if lower[j] > 0 else -np.inf)
+            g[:, j] = (_per_reading_nll(stats, e, layout.unpack(hi), dof)
+                       - _per_reading_nll(stats, e, layout.unpack(lo), dof)) / (hi[j] - lo[j])
+        return g
+    g = scores(x)
+    b = g.T @ g
+    a = np.zeros((m, m))
+    for j in range(m):
+        hi, lo = x.copy(), x.copy()
+        hi[j] += step[j]
+        lo[j] -= step[j]
+        a[:, j] = (scores(hi).sum(0) - scores(lo).sum(0)) / (2 * step[j])
+    a = 0.5 * (a + a.T)
+    try:
+        inv = np.linalg.inv(a)
+    except np.linalg.LinAlgError:
+        return np.full((m, m), np.nan)
+    return inv @ b @ inv
+
+
+# ----------------------------------------------------------------------------------------- the estimation
+
+def _layouts(log: Log, scene: Scene, stats: list[ReadingStatistics], proportional, timing: bool,
+             floors: dict) -> dict[str, _Layout]:
+    out = {}
+    for s in stats:
+        tracker = scene.tracker(s.tracker_id)
+        base = tracker.cartesian_sigmas if s.kind == "cartesian" else tracker.measurement_sigmas
+        has = s.present.any(axis=0)
+        scale = np.where(has & np.isfinite(base), np.nan_to_num(base, nan=1.0), 0.0)
+        scale = np.where(has & (scale <= 0), 1.0, scale)
+        d = s.distance
+        spread = float(np.percentile(d, 95) / max(np.percentile(d, 5), 1e-9)) if len(d) else 1.0
+        per_metre = bool(proportional) if proportional != "auto" else spread >= 2.0
+        speed = np.linalg.norm(s.direction, axis=1)
+        use_timing = timing and bool(np.any(speed > 0))
+        floor = floors.get(s.tracker_id, np.full(3, np.nan))
+        out[s.tracker_id] = _Layout(scale, per_metre, use_timing, np.nan_to_num(floor / math.sqrt(12.0), nan=0.0),
+                                    float(np.median(d)) if len(d) else 1.0, 1e-4)
+    return out
+
+
+def _resolution_floors(log: Log) -> dict[str, np.ndarray]:
+    try:
+        from ..io.resolution import log_resolution
+    except ImportError:  # the module is optional to the estimate
+        return {}
+    try:
+        return {t: np.asarray(v, float) for t, v in log_resolution(log).items()}
+    except Exception:  # noqa: BLE001 - a resolution that cannot be read is no floor, not a failure
+        return {}
+
+
+def _motion_update(problem, values, chain_cov, lag_cov, psd: dict) -> dict[str, tuple[float, float, int]]:
+    """Förstner's update per mode: ``{mode: (new q, sigma, n_intervals)}`` (module docstring)."""
+    motion = problem.evaluate_motion(values)
+    modes = np.array(motion["mode"])
+    r, jk, jn = motion["whitened"], motion["jacobian_k"], motion["jacobian_next"]
+    out = {}
+    for mode, rows in PSD_ROWS.items():
+        k = np.flatnonzero(modes == mode)
+        if len(k) < 10 or mode not in psd:
+            continue
+        a, b = jk[k, :rows], jn[k, :rows]
+        pk, pn, pnk = chain_cov[k], chain_cov[k + 1], lag_cov[k]
+        trace = (np.einsum("nij,njk,nik->n", a, pk, a) + np.einsum("nij,njk,nik->n", b, pn, b)
+                 + 2.0 * np.einsum("nij,njk,nik->n", b, pnk, a))
+        redundancy = float(np.sum(rows - trace))
+        if redundancy <= 1.0:
+            continue
+        ratio = float(np.sum(r[k, :rows] ** 2)) / redundancy
+        q = psd[mode] * min(max(ratio, 0.1), 10.0)  # at most a decade per iteration: the leverages move with q
+        out[mode] = (q, q * math.sqrt(2.0 / redundancy), len(k))
+    return out
+
+
+def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto", timing: bool = True,
+                   heavy_tails: str = "auto", max_iterations: int = 10, tolerance: float = 0.1,
+                   motion: bool = True) -> NoiseEstimate:
+    """Estimate the reading noise (and the motion densities) of ``log`` (module docstring).
+
+    ``proportional``: the ``b d`` term (True / False / "auto": where the distances span a factor of 2);
+    ``timing``: the time-stamp uncertainty (kinematic rows); ``heavy_tails``: "auto" (the Student-t when the
+    likelihood ratio says so), "gaussian" or "student"; iterations stop when every unknown moved less than
+    ``tolerance`` of its sigma.  ``options``: the :class:`~lt_graph.graph.smoother.SmootherOptions` of the
+    smooths (the batched engine).  One full smooth (IMM front end, modes) with the scene's noise, then each
+    iteration re-solves with the modes held (a mode sequence that followed every density would feed back
+    into them) from the last solution.
+    """
+    from .arrow import joint_marginals
+    from .batch_solver import optimize_batched
+    from .batched_smoother import noise_problem
+    from .smoother import SmootherOptions, batch_supported, smooth
+    from .solver import SolverParams
+
+    started = time.perf_counter()
+    base_options = replace(options or SmootherOptions(), marginals=False)
+    if heavy_tails not in ("auto", "gaussian", "student"):
+        raise ValueError("heavy_tails must be auto, gaussian or student")
+    if not batch_supported(log, scene):
+        from ..errors import InputError
+
+        raise InputError(log.source or "log", "the noise estimation takes spherical and cartesian trackers (the "
+                         "batched engine); Leica-corrected and gimbal-mirror readings are not estimated")
+    say = _say_of(base_options)
+    floors = _resolution_floors(log)
+    notes = _floor_notes(floors, scene)
+    model = _start_model(log, scene, base_options)
+    say("noise estimation: a first smooth with the scene's noise")
+    first = smooth(log, scene, replace(base_options, noise=model, progress=False))
+    values = first.solves[-1].values
+    modes = list(first.model.interval_modes) if len(values.states) > 1 else None
+    params = SolverParams(max_iterations=base_options.max_iterations)
+    layouts = None
+    history: list[dict] = []
+    covariances: dict[str, np.ndarray] = {}
+    psd_sigma: dict[str, tuple[float, int]] = {}
+    stats = deflated = None
+    for iteration in range(max_iterations):
+        current = replace(base_options, noise=model)
+        if iteration:
+            problem = noise_problem(log, scene, current, model, values, modes, points=_points(values, first))
+            values = optimize_batched(problem, values, params, overwrite=True).values
+        problem = noise_problem(log, scene, current, model, values, modes, points=_points(values, first),
+                                for_marginals=True)
+        system, _ = problem.linearize_factored(values, 0.0)
+        chain_cov, lag_cov, point_cov, _ = joint_marginals(system)
+        stats = reading_statistics(problem, values, chain_cov, point_cov)
+        if layouts is None:
+            layouts = _layouts(log, scene, stats, proportional, timing and bool(log.kinematic.any()), floors)
+        trackers = dict(model.trackers)
+        deflated = {s.tracker_id: _deflated(s, trackers[s.tracker_id]) for s in stats}
+        trackers, dof = _fit_readings(stats, deflated, layouts, trackers, heavy_tails, model.dof)
+        psd = dict(model.psd or {})
+        if motion and modes:
+            for mode, (q, sq, n) in _motion_update(problem, values, chain_cov, lag_cov, psd).items():
+                psd[mode] = q
+                psd_sigma[mode] = (sq, n)
+        new = NoiseModel(trackers, dof, psd or None)
+        covariances = {s.tracker_id: _sandwich(s, deflated[s.tracker_id], layouts[s.tracker_id],
+                                               trackers[s.tracker_id], dof) for s in stats}
+        moved = _largest_move(model, new, layouts, covariances, psd_sigma)
+        history.append({"iteration": iteration + 1, "largest_move_sigma": moved, "dof": dof,
+                        "trackers": {t: _plain_noise(n) for t, n in trackers.items()}, "psd": dict(psd)})
+        model = new
+        say(f"noise estimation: iteration {iteration + 1}, largest change {moved:.3g} sigma")
+        if moved < tolerance:
+            break
+    else:
+        notes.append(f"the noise estimate had not settled after {max_iterations} iterations "
+                     f"(last change {history[-1]['largest_move_sigma']:.2g} sigma)")
+    parameters = _named(model, layouts or {}, covariances, psd_sigma, stats or [], deflated or {})
+    return NoiseEstimate(model, parameters, floors, history, notes, time.perf_counter() - started)
+
+
+def _say_of(options):
+    def say(message: str) -> None:
+        if options.progress:
+            from ..progress import stage
+
+            stage(message)
+    return say
+
+
+def _points(values, result):
+    if not len(values.points):
+        return None
+    index = result.model.point_keys
+    problem_index = getattr(result.model, "_problem", None)
+    order = sorted(index) if problem_index is None else sorted(problem_index.point_index,
+                                                               key=problem_index.point_index.get)
+    return {j: values.points[i] for i, j in enumerate(order)}
+
+
+def _floor_notes(floors, scene) -> list[str]:
+    notes = []
+    for tracker_id, steps in floors.items():
+        kind = "cartesian" if instrument_of(scene.tracker(tracker_id)).name == "cartesian" else "spherical"
+        finite = [f"{name.rsplit('_', 1)[0]} {step:.3g} {name.rsplit('_', 1)[1]}"
+                  for name, step in zip(COMPONENTS[kind], steps) if np.isfinite(step)]
+        if finite:
+            notes.append(f"{tracker_id}: the log's resolution ({', '.join(finite)}) floors its noise at "
+                         "step/sqrt(12)")
+    return notes
+
+
+def _fit_readings(stats, deflated, layouts, trackers, heavy_tails: str, previous: float | None):
+    """Every tracker's ML noise, Gaussian and (unless ``gaussian``) Student-t with one shared dof; the t where
+    it wins by :data:`HEAVY_TAIL_LR` (``auto``)."""
+    gaussian = {s.tracker_id: fit_reading_noise(s, deflated[s.tracker_id], layouts[s.tracker_id],
+                                                trackers[s.tracker_id], None) for s in stats}
+    if heavy_tails == "gaussian":
+        return {**trackers, **{t: n for t, (n, _) in gaussian.items()}}, None
+    from scipy.optimize import minimize_scalar
+
+    def profile(log_dof):
+        dof = math.exp(log_dof)
+        return sum(_nll_at(s, deflated[s.tracker_id], gaussian[s.tracker_id][0], dof) for s in stats)
+
+    found = minimize_scalar(profile, bounds=(math.log(MIN_DOF), math.log(MAX_DOF)), method="bounded",
+                            options={"xatol": 0.01})
+    dof = math.exp(found.x)
+    student = {s.tracker_id: fit_reading_noise(s, deflated[s.tracker_id], layouts[s.tracker_id],
+                                               gaussian[s.tracker_id][0], dof) for s in stats}
+    # one refinement of the shape at the t's own scales
+    found = minimize_scalar(lambda t: sum(_nll_at(s, deflated[s.tracker_id], student[s.tracker_id][0], math.exp(t))
+                                          for s in stats),
+                            bounds=(math.log(MIN_DOF), math.log(MAX_DOF)), method="bounded", options={"xatol": 0.01})
+    dof = math.exp(found.x)
+    t_total = sum(_nll_at(s, deflated[s.tracker_id], student[s.tracker_id][0], dof) for s in stats)
+    g_total = sum(v for _, v in gaussian.values())
+    use_t = heavy_tails == "student" or (2.0 * (g_total - t_total) > HEAVY_TAIL_LR and dof < 0.95 * MAX_DOF)
+    chosen = student if use_t else gaussian
+    return {**trackers, **{t: n for t, (n, _) in chosen.items()}}, (dof if use_t else None)
+
+
+def _nll_at(stats, e, noise: TrackerNoise, dof) -> float:
+    value = float(np.sum(_per_reading_nll(stats, e, noise, dof)))
+    return value if math.isfinite(value) else 1e300
+
+
+def _start_model(log: Log, scene: Scene, options) -> NoiseModel:
+    from .smoother import motion_settings
+
+    trackers = {}
+    for tracker_id in log.tracker_ids:
+        tracker = scene.tracker(tracker_id)
+        if instrument_of(tracker).name not in ("spherical", "cartesian"):
+            continue
+        base = tracker.cartesian_sigmas if instrument_of(tracker).name == "cartesian" else tracker.measurement_sigmas
+        trackers[tracker_id] = TrackerNoise(tuple(np.nan_to_num(base, nan=1.0)), (0.0, 0.0, 0.0), 0.0)
+    psd = None
+    if log.kinematic.any() and scene.motion is not None:
+        psd = dict(motion_settings(scene, replace(options, noise=None)).psd)
+    return NoiseModel(trackers, None, psd)
+
+
+def _largest_move(old: NoiseModel, new: NoiseModel, layouts, covariances, psd_sigma) -> float:
+    moves = [0.0]
+    for t, layout in layouts.items():
+        if t not in old.trackers or t not in new.trackers:
+            continue
+        sd = np.sqrt(np.abs(np.diag(covariances.get(t, np.zeros((0, 0))))))
+        delta = np.abs(layout.pack(new.trackers[t]) - layout.pack(old.trackers[t]))
+        if len(sd) == len(delta):
+            moves.append(float(np.max(delta / np.maximum(sd, 1e-12))))
+    for mode, (sq, _) in psd_sigma.items():
+        if old.psd and new.psd and mode in old.psd:
+            moves.append(abs(new.psd[mode] - old.psd[mode]) / max(sq, 1e-300, 1e-12 * new.psd[mode]))
+    if (old.dof is None) != (new.dof is None):
+        moves.append(np.inf)
+    elif old.dof is not None:
+        moves.append(abs(math.log(new.dof / old.dof)) / 0.05)
+    return float(max(moves))
+
+
+def _plain_noise(noise: TrackerNoise) -> dict:
+    return {"floor": list(map(float, noise.floor)), "per_metre": list(map(float, noise.per_metre)),
+            "sigma_time_s": float(noise.sigma_time_s)}
+
+
+def _named(model: NoiseModel, layouts, covariances, psd_sigma, stats, deflated) -> list[ParameterEstimate]:
+    out = []
+    for t, layout in layouts.items():
+        noise = model.trackers[t]
+        cov = covariances.get(t)
+        sd = np.sqrt(np.abs(np.diag(cov))) if cov is not None else None
+        kind = next(s.kind for s in stats if s.tracker_id == t)
+        comps = np.flatnonzero(layout.floor_scale > 0)
+        for i, c in enumerate(comps):
+            name = COMPONENTS[kind][c]
+            sigma = None if sd is None else float(sd[i] * layout.floor_scale[c])
+            out.append(ParameterEstimate(f"{t}.sigma_{name}", float(noise.floor[c]), sigma))
+        at = len(comps)
+        if layout.per_metre:
+            for i, c in enumerate(comps):
+                name = COMPONENTS[kind][c].rsplit("_", 1)
+                sigma = None if sd is None else float(sd[at + i] * layout.floor_scale[c] / layout.distance_scale)
+                out.append(ParameterEstimate(f"{t}.sigma_{name[0]}_{name[1]}_per_m", float(noise.per_metre[c]),
+                                             sigma))
+            at += len(comps)
+        if layout.timing:
+            sigma = None if sd is None else float(sd[at] * layout.time_scale)
+            out.append(ParameterEstimate(f"{t}.sigma_time_s", float(noise.sigma_time_s), sigma))
+    if model.dof is not None:
+        for t in layouts:
+            out.append(ParameterEstimate(f"{t}.noise_dof", float(model.dof), None,
+                                         reason="the Student-t shape (one for the log's trackers): no sigma estimated"))
+    for mode, (sq, _) in sorted(psd_sigma.items()):
+        out.append(ParameterEstimate(f"motion.psd.{mode}", float(model.psd[mode]), float(sq)))
+    return out

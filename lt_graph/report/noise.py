@@ -1,0 +1,60 @@
+"""The report section of a noise estimate (:mod:`lt_graph.graph.noise_estimation`): every estimate with its
+sigma, in the units a metrologist reads them (um, urad, us), the resolution floors and the iterations."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .html import Report  # noqa: E402
+
+__all__ = ["noise_section", "display_unit"]
+
+
+def display_unit(name: str) -> tuple[str, float]:
+    """``(unit, factor)`` for a noise parameter's name (SI value times factor)."""
+    if name.endswith("_time_s"):
+        return "us", 1e6
+    if name.endswith("_per_m"):
+        return "um/m" if ("range" in name or name.split(".sigma_")[-1][:1] in "xyz") else "urad/m", 1e6
+    if name.endswith("_rad"):
+        return "urad", 1e6
+    if name.endswith("_m"):
+        return "um", 1e6
+    return "", 1.0
+
+
+def noise_section(report: Report, estimate, title: str) -> None:
+    """Add the estimate's table, notes and convergence figure to ``report``."""
+    s = report.section(f"{title}: the noise estimated from the log")
+    s.text("Each tracker's reading noise per component (a + b d), its time-stamp uncertainty (Ulrich eq. 20-21), "
+           "the Student-t shape where the Gaussian fails, and the motion densities, by iterated variance-component "
+           f"estimation (lt_graph.graph.noise_estimation); {len(estimate.history)} iterations, "
+           f"{estimate.seconds:.1f} s. Every estimate with its sigma (the sandwich covariance of the fit, honest "
+           "under heavier tails than the model).")
+    rows = []
+    for p in estimate.parameters:
+        unit, factor = display_unit(p.name)
+        if p.name.startswith("motion.psd."):
+            unit, factor = "m^2/s^5 (ca, ct) or m^2/s^3 (cv)", 1.0
+        sigma = "null" if p.sigma is None else f"{p.sigma * factor:.4g}"
+        rows.append([p.name, f"{p.value * factor:.5g}", sigma, unit, p.reason or ""])
+    s.table(["name", "estimate", "sigma", "unit", "note"], rows, "The noise estimates (parameters.json).")
+    floors = [(t, f) for t, f in estimate.floors.items() if np.isfinite(f).any()]
+    if floors:
+        s.table(["tracker", "step (SI)", "floor step/sqrt(12) (SI)"],
+                [[t, ", ".join("-" if not np.isfinite(v) else f"{v:.3g}" for v in f),
+                  ", ".join("-" if not np.isfinite(v) else f"{v / np.sqrt(12):.3g}" for v in f)] for t, f in floors],
+                "The log's resolution per reading component: a floor of its noise.")
+    for note in estimate.notes:
+        s.note(note)
+    moves = [h["largest_move_sigma"] for h in estimate.history]
+    if len(moves) > 1:
+        fig, ax = plt.subplots(figsize=(6, 2.6))
+        ax.semilogy(np.arange(1, len(moves) + 1), np.maximum(moves, 1e-6), "o-")
+        ax.set_xlabel("iteration"), ax.set_ylabel("largest change [sigma]")
+        ax.set_title("Convergence of the noise estimate")
+        s.figure(fig, "The largest change of any noise unknown per iteration, in units of its sigma.")
