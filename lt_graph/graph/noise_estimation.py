@@ -58,7 +58,9 @@ __all__ = ["NoiseEstimate", "estimate_noise", "HEAVY_TAIL_LR", "reading_statisti
 HEAVY_TAIL_LR = 10.0
 #: the Student-t's dof searched in [MIN_DOF, MAX_DOF] (below 2.5 the covariance is barely finite)
 MIN_DOF, MAX_DOF = 2.5, 200.0
-PSD_ROWS = {"cv": 6, "ca": 9, "ct": 9}  # the psd-scaled whitened rows of an interval (factors.switching)
+PSD_ROWS = {"cv": 6, "ca": 9, "ct": 9}
+#: a reading enters the noise fit when each direction of its residual keeps this much of its variance
+MIN_REDUNDANCY = 0.2  # the psd-scaled whitened rows of an interval (factors.switching)
 
 
 @dataclass
@@ -94,6 +96,9 @@ class ReadingStatistics:
     leverage: np.ndarray
     distance: np.ndarray
     direction: np.ndarray
+    # the prediction's own covariance added to R (a held-out reading's J P J^T, :func:`predictive_statistics`);
+    # None: ``error`` is a smoothed residual, deflated by its leverage before the fit
+    offset: np.ndarray | None = None
     _patterns: list | None = None
 
     def patterns(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -137,7 +142,12 @@ def reading_statistics(problem, values, chain_cov, point_cov) -> list[ReadingSta
 
 
 def _deflated(stats: ReadingStatistics, noise: TrackerNoise) -> np.ndarray:
-    """``e~ = L (I - h)^{-1/2} L^{-1} e`` per reading (module docstring), on its present components."""
+    """``e~ = L (I - h)^{-1/2} L^{-1} e`` per reading (module docstring), on its present components; NaN rows
+    for readings whose redundancy is below :data:`MIN_REDUNDANCY` in some direction (a reading that almost
+    alone fixes its epoch says nothing about its noise: its residual is ``(1 - h)`` of it, and deflating a
+    residual of almost nothing by almost nothing is no estimate)."""
+    if stats.offset is not None:  # a held-out innovation: its covariance is R + J P J^T as it stands
+        return stats.error
     cov = _model_covariances(stats, noise)
     out = np.zeros_like(stats.error)
     for idx, rows in stats.patterns():
@@ -148,19 +158,24 @@ def _deflated(stats: ReadingStatistics, noise: TrackerNoise) -> np.ndarray:
         eps = np.einsum("nij,nj->ni", inv_l, e)
         h = np.einsum("nij,njk,nlk->nil", inv_l, stats.leverage[np.ix_(rows, idx, idx)], inv_l)
         w, v = np.linalg.eigh(np.eye(len(idx)) - 0.5 * (h + np.swapaxes(h, 1, 2)))
-        w = np.clip(w, 0.05, 1.0)  # a reading almost alone on its unknowns says little about its noise
+        informative = w.min(axis=1) >= MIN_REDUNDANCY
+        w = np.clip(w, MIN_REDUNDANCY, 1.0)
         root = np.einsum("nij,nj,nkj->nik", v, 1.0 / np.sqrt(w), v)
-        out[np.ix_(rows, idx)] = np.einsum("nij,nj->ni", lower, np.einsum("nij,nj->ni", root, eps))
+        block = np.einsum("nij,nj->ni", lower, np.einsum("nij,nj->ni", root, eps))
+        block[~informative] = np.nan
+        out[np.ix_(rows, idx)] = block
     return out
 
 
-def _model_covariances(stats: ReadingStatistics, noise: TrackerNoise) -> np.ndarray:
+def _model_covariances(stats: ReadingStatistics, noise: TrackerNoise, offset: bool = True) -> np.ndarray:
     sigma = noise.sigmas(stats.distance)
     cov = np.zeros((len(sigma), 3, 3))
     cov[:, [0, 1, 2], [0, 1, 2]] = sigma ** 2
     if noise.sigma_time_s > 0.0:
         u = stats.direction
         cov += noise.sigma_time_s ** 2 * u[:, :, None] * u[:, None, :]
+    if offset and stats.offset is not None:
+        cov += stats.offset
     return cov
 
 
@@ -176,6 +191,7 @@ class _Layout:
     lower: np.ndarray  # (3,) quantisation floors of a_c
     distance_scale: float
     time_scale: float
+    time_floor: float = 0.0  # the stamps' rounding step / sqrt(12): a floor of sigma_t
 
     def size(self) -> int:
         n_comp = int((self.floor_scale > 0).sum())
@@ -204,11 +220,12 @@ class _Layout:
 
     def bounds(self) -> list[tuple[float, float | None]]:
         comps = np.flatnonzero(self.floor_scale > 0)
-        out = [(max(self.lower[c] / self.floor_scale[c], 1e-6), None) for c in comps]
+        # a_c at least the resolution's floor and 1e-3 of the scene's sigma (a zero noise is no model)
+        out = [(max(self.lower[c] / self.floor_scale[c], 1e-3), None) for c in comps]
         if self.per_metre:
             out += [(0.0, None)] * len(comps)
         if self.timing:
-            out.append((0.0, None))
+            out.append((self.time_floor / self.time_scale, None))
         return out
 
 
@@ -219,15 +236,19 @@ def _per_reading_nll(stats: ReadingStatistics, e: np.ndarray, noise: TrackerNois
     for idx, rows in stats.patterns():
         r = cov[np.ix_(rows, idx, idx)]
         sign, logdet = np.linalg.slogdet(r)
+        if not (sign > 0).all():
+            out[rows] = np.inf
+            continue
         x = e[np.ix_(rows, idx)]
         d2 = np.einsum("ni,ni->n", x, np.linalg.solve(r, x[:, :, None])[:, :, 0])
         k = len(idx)
+        skip = ~np.isfinite(d2)
         if dof is None:
             out[rows] = 0.5 * (logdet + d2 + k * math.log(2 * math.pi))
         else:
             out[rows] = (0.5 * logdet - gammaln(0.5 * (dof + k)) + gammaln(0.5 * dof) + 0.5 * k * math.log(dof * math.pi)
                          + 0.5 * (dof + k) * np.log1p(d2 / dof))
-        out[rows] = np.where(sign > 0, out[rows], np.inf)
+        out[rows] = np.where(skip, 0.0, out[rows])
     return out
 
 
@@ -245,7 +266,7 @@ def fit_reading_noise(stats: ReadingStatistics, e: np.ndarray, layout: _Layout, 
     # the boundary start as well: sigma_t = 0 may be the better optimum
     if layout.timing:
         x1 = best.x.copy()
-        x1[-1] = 0.0
+        x1[-1] = layout.bounds()[-1][0]
         alt = minimize(total, x1, method="L-BFGS-B", bounds=layout.bounds(), options={"maxiter": 200, "ftol": 1e-12})
         if alt.fun < best.fun:
             best = alt
@@ -287,6 +308,7 @@ def _sandwich(stats, e, layout: _Layout, noise: TrackerNoise, dof: float | None)
 
 def _layouts(log: Log, scene: Scene, stats: list[ReadingStatistics], proportional, timing: bool,
              floors: dict) -> dict[str, _Layout]:
+    time_steps = _time_floors(log) if timing else {}
     out = {}
     for s in stats:
         tracker = scene.tracker(s.tracker_id)
@@ -300,9 +322,20 @@ def _layouts(log: Log, scene: Scene, stats: list[ReadingStatistics], proportiona
         speed = np.linalg.norm(s.direction, axis=1)
         use_timing = timing and bool(np.any(speed > 0))
         floor = floors.get(s.tracker_id, np.full(3, np.nan))
+        time_floor = float(np.nan_to_num(time_steps.get(s.tracker_id, math.nan), nan=0.0)) / math.sqrt(12.0)
         out[s.tracker_id] = _Layout(scale, per_metre, use_timing, np.nan_to_num(floor / math.sqrt(12.0), nan=0.0),
-                                    float(np.median(d)) if len(d) else 1.0, 1e-4)
+                                    float(np.median(d)) if len(d) else 1.0, max(1e-4, time_floor), time_floor)
     return out
+
+
+def _time_floors(log: Log) -> dict[str, float]:
+    """Per tracker the step its stamps are rounded to (NaN: none), :func:`lt_graph.io.resolution.time_resolution`."""
+    try:
+        from ..io.resolution import time_resolution
+
+        return time_resolution(log)
+    except Exception:  # noqa: BLE001 - no detectable rounding is no floor
+        return {}
 
 
 def _resolution_floors(log: Log) -> dict[str, np.ndarray]:
@@ -341,13 +374,14 @@ def _motion_update(problem, values, chain_cov, lag_cov, psd: dict) -> dict[str, 
 
 def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto", timing: bool = True,
                    heavy_tails: str = "auto", max_iterations: int = 10, tolerance: float = 0.1,
-                   motion: bool = True) -> NoiseEstimate:
+                   motion: bool = True, predictive: int = 2) -> NoiseEstimate:
     """Estimate the reading noise (and the motion densities) of ``log`` (module docstring).
 
     ``proportional``: the ``b d`` term (True / False / "auto": where the distances span a factor of 2);
     ``timing``: the time-stamp uncertainty (kinematic rows); ``heavy_tails``: "auto" (the Student-t when the
     likelihood ratio says so), "gaussian" or "student"; iterations stop when every unknown moved less than
-    ``tolerance`` of its sigma.  ``options``: the :class:`~lt_graph.graph.smoother.SmootherOptions` of the
+    ``tolerance`` of its sigma; ``predictive``: rounds of the held-out refinement of the readings' noise
+    (:func:`predictive_statistics`, two folds of five each round; 0: none).  ``options``: the :class:`~lt_graph.graph.smoother.SmootherOptions` of the
     smooths (the batched engine).  One full smooth (IMM front end, modes) with the scene's noise, then each
     iteration re-solves with the modes held (a mode sequence that followed every density would feed back
     into them) from the last solution.
@@ -370,6 +404,11 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
     say = _say_of(base_options)
     floors = _resolution_floors(log)
     notes = _floor_notes(floors, scene)
+    if timing and log.kinematic.any():
+        for tracker_id, step in _time_floors(log).items():
+            if np.isfinite(step):
+                notes.append(f"{tracker_id}: its time stamps are rounded to {step * 1e3:.3g} ms: sigma_time_s is at least "
+                             f"{step / math.sqrt(12) * 1e6:.0f} us (step/sqrt(12))")
     model = _start_model(log, scene, base_options)
     say("noise estimation: a first smooth with the scene's noise")
     first = smooth(log, scene, replace(base_options, noise=model, progress=False))
@@ -414,8 +453,73 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
     else:
         notes.append(f"the noise estimate had not settled after {max_iterations} iterations "
                      f"(last change {history[-1]['largest_move_sigma']:.2g} sigma)")
+    if predictive and log.kinematic.any() and layouts:
+        # the readings' noise once more, from held-out innovations: where the smoother's path follows its readings
+        # closely (low rates, large densities) their residuals say little about the noise (leverage near 1), a
+        # held-out reading's innovation says all of it (the cross-validated likelihood the validation scores)
+        for round_ in range(predictive):
+            say(f"noise estimation: held-out refinement {round_ + 1}/{predictive}")
+            stats = predictive_statistics(log, scene, base_options, model)
+            if not stats:
+                break
+            trackers = dict(model.trackers)
+            deflated = {s.tracker_id: s.error for s in stats}
+            trackers, dof = _fit_readings(stats, deflated, layouts, trackers, heavy_tails, model.dof)
+            covariances = {s.tracker_id: _sandwich(s, deflated[s.tracker_id], layouts[s.tracker_id],
+                                                   trackers[s.tracker_id], dof) for s in stats}
+            new = NoiseModel(trackers, dof, model.psd)
+            moved = _largest_move(model, new, layouts, covariances, {})
+            history.append({"iteration": len(history) + 1, "stage": "held-out", "largest_move_sigma": moved,
+                            "dof": dof, "trackers": {t: _plain_noise(n) for t, n in trackers.items()},
+                            "psd": dict(model.psd or {})})
+            model = new
+            if moved < tolerance:
+                break
     parameters = _named(model, layouts or {}, covariances, psd_sigma, stats or [], deflated or {})
     return NoiseEstimate(model, parameters, floors, history, notes, time.perf_counter() - started)
+
+
+def predictive_statistics(log: Log, scene: Scene, options, model: NoiseModel, folds=(0, 2), every: int = 5
+                          ) -> list[ReadingStatistics]:
+    """Held-out innovations of ``folds`` of a ``every``-fold split (:func:`lt_graph.graph.validation.fold_split`):
+    each fold smoothed without its readings under ``model``, each held-out reading's innovation ``e`` and its
+    prediction covariance ``J P J^T``; per tracker, for the predictive fit ``e ~ N(0, J P J^T + R(theta))``."""
+    from .smoother import smooth
+    from .validation import fold_split, predict_held_out
+
+    split = fold_split(log, every)
+    parts: dict[str, list] = {}
+    readings = log.readings()
+    for f in folds:
+        held = split == f
+        if not held.any():
+            continue
+        held_log = log.select(held)
+        extra = np.unique(held_log.time_s[held_log.kinematic]) if held_log.kinematic.any() else None
+        fold_options = replace(options, noise=model, extra_epoch_times=extra, marginals=False, progress=False)
+        result = smooth(log.select(~held), scene, fold_options)
+        prediction = predict_held_out(result, held_log, scene, model, fold_options)
+        if "error" not in prediction:
+            continue
+        rows = np.flatnonzero(held)[prediction["index"]]
+        for k, tracker_id in enumerate(log.tracker_ids):
+            mine = log.tracker[rows] == k
+            if mine.any():
+                parts.setdefault(tracker_id, []).append((rows[mine], prediction["error"][mine],
+                                                         prediction["predicted"][mine], prediction["present"][mine],
+                                                         prediction["velocity_m_s"][mine]))
+    out = []
+    for tracker_id, chunks in parts.items():
+        tracker = scene.tracker(tracker_id)
+        rows = np.concatenate([c[0] for c in chunks])
+        velocity = np.concatenate([c[4] for c in chunks])
+        kind = "cartesian" if instrument_of(tracker).name == "cartesian" else "spherical"
+        out.append(ReadingStatistics(tracker_id, kind, np.concatenate([c[1] for c in chunks]),
+                                     np.concatenate([c[3] for c in chunks]), np.zeros((len(rows), 3, 3)),
+                                     reading_distances(tracker, readings[rows]),
+                                     timing_directions(tracker, readings[rows], velocity),
+                                     offset=np.concatenate([c[2] for c in chunks])))
+    return out
 
 
 def _say_of(options):

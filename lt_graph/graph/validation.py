@@ -481,8 +481,9 @@ def predict_held_out(result, held: Log, scene: Scene, noise_model=None, options=
 
     done = np.zeros(len(held), bool)
     out = {"index": [], "dof": [], "d2": []}
+    innovations = {}
     if states is not None:
-        batched = _predict_batched(result, held, scene, values, covariances, noise_model, options)
+        batched = _predict_batched(result, held, scene, values, covariances, noise_model, options, innovations)
         if batched is not None:
             index, dof, d2 = batched
             done[index] = True
@@ -493,8 +494,14 @@ def predict_held_out(result, held: Log, scene: Scene, noise_model=None, options=
         out["index"].append(index), out["dof"].append(dof), out["d2"].append(d2)
     index = np.concatenate(out["index"]).astype(np.int64)
     order = np.argsort(index)
-    return {"index": index[order], "dof": np.concatenate(out["dof"]).astype(np.int64)[order],
-            "d2": np.concatenate(out["d2"])[order], "speed_m_s": speed[index[order]]}
+    prediction = {"index": index[order], "dof": np.concatenate(out["dof"]).astype(np.int64)[order],
+                  "d2": np.concatenate(out["d2"])[order], "speed_m_s": speed[index[order]],
+                  "velocity_m_s": velocity[index[order]]}
+    if innovations and not len(rest):  # the raw innovations (noise estimation, lt_graph.graph.noise_estimation)
+        at = np.argsort(innovations["index"])
+        prediction.update(error=innovations["error"][at], predicted=innovations["predicted"][at],
+                          present=innovations["present"][at])
+    return prediction
 
 
 def _mahalanobis(whitened: np.ndarray, s_whitened: np.ndarray, present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -512,9 +519,11 @@ def _mahalanobis(whitened: np.ndarray, s_whitened: np.ndarray, present: np.ndarr
     return dof, d2
 
 
-def _predict_batched(result, held: Log, scene: Scene, values, covariances, noise_model, options):
+def _predict_batched(result, held: Log, scene: Scene, values, covariances, noise_model, options, innovations=None):
     """The batched engine's prediction: ``(index, dof, d2)`` of the rows it evaluates, None when the fold's
-    elimination cannot give the marginals (the caller then takes the GTSAM route)."""
+    elimination cannot give the marginals (the caller then takes the GTSAM route).  ``innovations`` (a dict)
+    receives the rows' unwhitened ``error`` (n, 3), the prediction's own covariance ``predicted``
+    (``J P J^T``, n x 3 x 3, without the reading noise) and ``present``."""
     from .arrow import NotPositiveDefinite
     from .batched import BatchProblem, BatchValues
 
@@ -550,6 +559,7 @@ def _predict_batched(result, held: Log, scene: Scene, values, covariances, noise
     held_values = BatchValues(values.states, np.array([point_values[int(j)] for j in sorted(
         target.point_index, key=target.point_index.get)]).reshape(-1, 3), values.border)
     index, dofs, d2s = [], [], []
+    raw_error, raw_predicted, raw_present = [], [], []
     for group in target.groups:
         evaluated = target.evaluate(group, held_values)
         w = np.broadcast_to(group.whiten, (len(group.rows), 3, 3))
@@ -568,11 +578,21 @@ def _predict_batched(result, held: Log, scene: Scene, values, covariances, noise
             a_border = w @ evaluated["border_jacobian"][:, :, used]
             p_border = border[np.ix_(cols[used], cols[used])]
             s += np.einsum("nij,jk,nlk->nil", a_border, p_border, a_border)
+        if innovations is not None:
+            jt_used = jt[:, :, :9] if group.is_state else jt[:, :, :3]
+            predicted = np.einsum("nij,njk,nlk->nil", jt_used, p_target, jt_used)
+            if len(used):
+                jb = evaluated["border_jacobian"][:, :, used]
+                predicted += np.einsum("nij,jk,nlk->nil", jb, p_border, jb)
+            raw_error.append(evaluated["error"]), raw_predicted.append(predicted), raw_present.append(group.present > 0)
         s += np.eye(3)[None]
         dof, d2 = _mahalanobis(np.where(group.present > 0, evaluated["whitened"], 0.0), s, group.present > 0)
         index.append(group.rows), dofs.append(dof), d2s.append(d2)
     if not index:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    if innovations is not None:
+        innovations.update(index=np.concatenate(index), error=np.concatenate(raw_error),
+                           predicted=np.concatenate(raw_predicted), present=np.concatenate(raw_present))
     return np.concatenate(index), np.concatenate(dofs), np.concatenate(d2s)
 
 
