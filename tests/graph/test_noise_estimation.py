@@ -1,0 +1,86 @@
+"""The noise estimated from the data (lt_graph.graph.noise_estimation, lt_graph.models.noise)."""
+
+import json
+
+import numpy as np
+import pytest
+
+import lt_graph as lt
+from lt_graph.graph.smoother import SmootherOptions
+from lt_graph.models.noise import NoiseModel, TrackerNoise, noise_model_from_parameters, timing_directions
+from lt_graph.models.spherical import reading_from_point
+from lt_graph.models.readings import TrackerPose
+from lt_graph.models.frames import to_tracker
+
+
+def test_the_time_stamp_direction_is_the_reading_change_per_second_of_stamp_error():
+    # Ulrich eq. 20 carried into the reading's components: an independent finite difference of the reading
+    rng = np.random.default_rng(3)
+    sim = __import__("lt_graph.sim.twotrackers", fromlist=["simulate"]).simulate(1, duration_scale=0.05)
+    tracker = sim.scene.trackers[1]
+    pose = TrackerPose.of(tracker)
+    points = rng.normal([3.0, 1.0, 0.5], 0.5, (20, 3))
+    velocity = rng.normal(0.0, 0.6, (20, 3))
+    readings = np.column_stack(reading_from_point(to_tracker(points, pose.rotation, pose.position)))
+    u = timing_directions(tracker, readings, velocity)
+    dt = 1e-6
+    ahead = np.column_stack(reading_from_point(to_tracker(points + velocity * dt, pose.rotation, pose.position)))
+    expected = (ahead - readings) / dt
+    assert np.allclose(u, expected, rtol=1e-4, atol=1e-9)
+
+
+def test_a_noise_model_at_the_scenes_sigmas_reproduces_the_scenes_covariances():
+    log, scene = lt.read("datasets/cube/log.csv", "datasets/cube/scene.toml")
+    log = log.select(np.arange(200))
+    t = scene.trackers[0]
+    model = NoiseModel({"T1": TrackerNoise(tuple(t.measurement_sigmas))})
+    cov = model.reading_covariances(log, scene, np.zeros((len(log), 3)))
+    assert np.allclose(cov, np.diag(t.measurement_sigmas ** 2)[None], rtol=1e-12, atol=0)
+
+
+def test_parameters_round_trip_into_a_noise_model():
+    _, scene = lt.read("datasets/cube/log.csv", "datasets/cube/scene.toml")
+    parameters = lt.ParameterSet((lt.ParameterEstimate("T1.sigma_range_m", 2e-5, 1e-7),
+                                  lt.ParameterEstimate("T1.sigma_time_s", 3e-4, 1e-5),
+                                  lt.ParameterEstimate("T1.noise_dof", 5.0),
+                                  lt.ParameterEstimate("motion.psd.ct", 2.0, 0.1)))
+    model = noise_model_from_parameters(parameters, scene)
+    noise = model.trackers["T1"]
+    assert noise.floor[0] == 2e-5 and noise.floor[1] == scene.trackers[0].sigma_azimuth_rad
+    assert noise.sigma_time_s == 3e-4 and model.dof == 5.0 and model.psd == {"ct": 2.0}
+
+
+@pytest.fixture(scope="module")
+def scaled_estimate():
+    from lt_graph.sim import cube
+    from lt_graph.sim.noise import ReadingNoiseTruth
+
+    truth = ReadingNoiseTruth(scale=(2.5, 0.4, 1.3))
+    sim = cube.simulate(5, readings=6000, noise=truth)
+    result = lt.smooth(sim.log, sim.scene, noise="estimate", options=SmootherOptions(progress=False))
+    return sim, result
+
+
+def test_sigmas_estimated_from_a_log_whose_noise_is_not_the_scenes(scaled_estimate):
+    # noise 2.5x / 0.4x / 1.3x what the scene states: each estimate within 4 of its own sigmas of the truth
+    sim, result = scaled_estimate
+    truth = {p.name: p.value for p in sim.truth_parameters.parameters}
+    for name in ("T1.sigma_range_m", "T1.sigma_azimuth_rad", "T1.sigma_zenith_rad"):
+        est = result.parameters[name]
+        assert est.sigma is not None and 0 < est.sigma < 0.05 * est.value
+        assert abs(est.value - truth[name]) < 4 * est.sigma, (name, est.value, truth[name], est.sigma)
+
+
+def test_the_estimate_goes_to_parameters_json_and_the_report(scaled_estimate, tmp_path):
+    _, result = scaled_estimate
+    result.write(tmp_path, held_out=False)
+    document = json.loads((tmp_path / "parameters.json").read_text())
+    names = {p["name"]: p for p in document["parameters"]}
+    for name in ("T1.sigma_range_m", "T1.sigma_azimuth_rad", "T1.sigma_zenith_rad", "T1.sigma_time_s"):
+        assert names[name]["sigma"] is not None and names[name]["sigma"] >= 0
+    assert any(n.startswith("motion.psd.") for n in names)
+    assert "noise estimated from the log" in (tmp_path / "report.html").read_text()
+    from lt_graph.io.parameters import read_parameters
+
+    again = noise_model_from_parameters(read_parameters(tmp_path / "parameters.json"), result.scene)
+    assert np.allclose(again.trackers["T1"].floor, result.noise_estimate.model.trackers["T1"].floor, rtol=1e-12)
