@@ -352,7 +352,7 @@ class BatchedWindow:
 
     def _add_rows(self, rows: Log, numbers: np.ndarray) -> None:
         readings = rows.readings()
-        covariances = row_covariances(rows, self.scene, readings)
+        covariances = self.model.reading_covariances(rows, readings)
         n = len(rows)
         ideal = np.zeros((n, 3))
         present = np.isfinite(readings).astype(float)

@@ -73,6 +73,8 @@ class ReplayModel:
     parameters_source: str = ""
     robust: str | None = None
     robust_k: float | None = None
+    # the reading noise of an earlier estimate (lt_graph.models.noise.NoiseModel; ``replay --noise-from``)
+    noise: object = None
     base: SceneUnknowns = field(init=False)
     _motion_cache: dict = field(init=False, default_factory=dict)
     _points: dict = field(init=False, default_factory=dict)  # log point index -> key, once initialised
@@ -83,6 +85,16 @@ class ReplayModel:
         self.base = scene_unknowns(self.scene)
         self._replaced = parameter_priors(self.base, self.scene, self.parameters, self.parameters_source)
         self._noise_at_parameters()
+
+    def reading_covariances(self, rows, readings):
+        """Each row's noise (n, 3, 3), or None for the scene's shared sigmas: the log's own per-reading noise
+        (:func:`~lt_graph.graph.build.row_covariances`), replaced by ``noise``'s ``a + b d`` where the replay has
+        one (its time-stamp term needs the velocity a streaming window does not yet know: left out)."""
+        from ..graph.build import row_covariances
+
+        if self.noise is None:
+            return row_covariances(rows, self.scene, readings)
+        return self.noise.reading_covariances(rows, self.scene, None)
 
     # ------------------------------------------------------------------ unknowns
 

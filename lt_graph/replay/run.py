@@ -140,8 +140,12 @@ class ReplaySummary:
 
 
 def replay(log_path: str | os.PathLike, scene_path: str | os.PathLike, lag_s: float, out_dir: str | os.PathLike,
-           parameters_path: str | os.PathLike | None = None, options: ReplayOptions | None = None) -> ReplaySummary:
+           parameters_path: str | os.PathLike | None = None, options: ReplayOptions | None = None, *,
+           noise_from: str | os.PathLike | None = None) -> ReplaySummary:
     """Fixed-lag smoothing of ``log_path`` (module docstring); writes ``out_dir/path.csv`` as it goes.
+
+    ``noise_from``: a ``parameters.json`` of ``smooth --noise estimate``: its reading noise (``a + b d`` per
+    component) and motion densities replace the scene's (:func:`lt_graph.models.noise.noise_model_from_parameters`).
 
     Raises :class:`~lt_graph.errors.InputError` (before writing anything) for a bad log, scene, parameters file
     or lag.  Returns the summary with ``interrupted=True`` after SIGINT / SIGTERM (the file then holds the
@@ -155,8 +159,18 @@ def replay(log_path: str | os.PathLike, scene_path: str | os.PathLike, lag_s: fl
     scene = read_scene(scene_path)
     parameters = read_parameters(parameters_path) if parameters_path is not None else None
     surveyed = survey(log_path, scene)
+    noise = None
+    if noise_from is not None:
+        from ..io.parameters import read_parameters
+        from ..models.noise import noise_model_from_parameters
+
+        noise = noise_model_from_parameters(read_parameters(noise_from), scene)
+        if noise is None:
+            raise InputError(str(noise_from), "holds no noise estimate (no T1.sigma_range_m, T1.sigma_time_s, "
+                             "motion.psd.*: a parameters.json of smooth --noise estimate)")
+        options = replace(options, smoother=replace(options.smoother, noise=noise))
     model = ReplayModel(scene, motion_settings(scene, options.smoother), parameters, str(parameters_path or ""),
-                        options.smoother.robust, options.smoother.robust_k)
+                        options.smoother.robust, options.smoother.robust_k, noise)
     # (ReplayModel raises the parameters file's input errors: before any output)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -441,7 +455,7 @@ class _Run:
             return
         make = self.model.reading
         readings = rows.readings()
-        covariances = row_covariances(rows, self.scene, readings)
+        covariances = self.model.reading_covariances(rows, readings)
         triples = readings.tolist()
         trackers, faces = rows.tracker.tolist(), rows.face.tolist()
         for i in range(len(rows)):
