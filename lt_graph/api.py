@@ -347,9 +347,9 @@ def validate(log: Log, scene: Scene, *, folds: int = 5, noise="scene", gap_epoch
 
     options = replace(options or SmootherOptions(), gap_epoch_s=gap_epoch_s, robust=robust)
     log = resolve_readings(log, scene)
-    model, _ = _noise_model(log, scene, noise, replace(options, progress=progress))
-    return run_validation(log, scene, folds=folds, noise="scene" if model is None else model, options=options,
-                          progress=progress)
+    if not (isinstance(noise, str) and noise in ("scene", "estimate")):  # a model, or a parameters.json
+        noise, _ = _noise_model(log, scene, noise, replace(options, progress=progress))
+    return run_validation(log, scene, folds=folds, noise=noise, options=options, progress=progress)
 
 
 def observability(log: Log, scene: Scene, *, measurements: str = "angles-and-distance") -> ObservabilityResult:

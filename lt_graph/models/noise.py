@@ -33,7 +33,7 @@ from .readings import TrackerPose, instrument_of
 from .spherical import point_from_reading, reading_jacobian
 
 __all__ = ["TrackerNoise", "NoiseModel", "COMPONENTS", "reading_distances", "timing_directions",
-           "noise_model_from_parameters"]
+           "noise_model_from_parameters", "is_noise_parameter"]
 
 #: the reading components' names by instrument kind (parameter names ``T1.sigma_<component>_<unit>``)
 COMPONENTS = {"spherical": ("range_m", "azimuth_rad", "zenith_rad"), "cartesian": ("x_m", "y_m", "z_m")}
@@ -156,6 +156,15 @@ def timing_directions(tracker, readings: np.ndarray, velocity_m_s: np.ndarray) -
     local = point_from_reading(r, azimuth, zenith)
     jacobian = reading_jacobian(local)  # (n, 3, 3): d(range, azimuth, zenith) / d(local point)
     return np.einsum("nij,nj->ni", jacobian, local_velocity)
+
+
+def is_noise_parameter(name: str) -> bool:
+    """Whether a ``parameters.json`` name is a noise estimate's (``T1.sigma_range_m``, ``T1.sigma_time_s``,
+    ``T1.noise_dof``, ``motion.psd.ca``, ...), not an instrument unknown."""
+    if name.startswith("motion.psd."):
+        return True
+    quantity = name.split(".", 1)[-1]
+    return quantity.startswith("sigma_") or quantity == "noise_dof"
 
 
 def noise_model_from_parameters(parameters, scene: Scene) -> NoiseModel | None:

@@ -261,7 +261,11 @@ def parameter_priors(base: SceneUnknowns, scene: Scene, parameters: ParameterSet
         return {}
     named = {b.name: b for b in blocks(base, base.initial)}
     given: dict[str, ParameterEstimate] = {}
+    from ..models.noise import is_noise_parameter
+
     for i, p in enumerate(parameters.parameters):
+        if p.name not in named and is_noise_parameter(p.name):
+            continue  # a noise estimate's entry: --noise-from takes those
         if p.name not in named:
             raise InputError(source, f"'{p.name}' is not estimated in the scene{did_you_mean(p.name, named)}",
                              key=f"parameters[{i}].name")

@@ -161,7 +161,6 @@ def replay(log_path: str | os.PathLike, scene_path: str | os.PathLike, lag_s: fl
     surveyed = survey(log_path, scene)
     noise = None
     if noise_from is not None:
-        from ..io.parameters import read_parameters
         from ..models.noise import noise_model_from_parameters
 
         noise = noise_model_from_parameters(read_parameters(noise_from), scene)

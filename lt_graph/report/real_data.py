@@ -6,7 +6,9 @@ file's uncertainties or the manufacturer's specification), :func:`lt_graph.smoot
 are then set against the stated noise: a whitened reading residual is ``N(0, 1 - h)`` when the
 stated noise is right (``h`` the reading's leverage, small when the motion model carries many
 readings per degree of freedom), so its RMS per axis says by how much the stated noise is off.
-That ratio is reported in numbers; estimating the noise from the data is a later step.
+That ratio is reported in numbers.  Then the stream is validated without truth (:func:`lt_graph.validate`,
+five folds: every held-out reading predicted, its NIS against chi-square), once with the starter scene's
+noise and once with the noise estimated from the stream itself (``noise="estimate"``).
 """
 
 from __future__ import annotations
@@ -107,9 +109,35 @@ def real_stream_section(report: Report, source: str | os.PathLike, out: str | os
     s.text(f"The stated noise {verdict} the residuals: " + "; ".join(off) + ". A right noise gives an RMS a little "
            "below 1 (each residual is N(0, 1 - leverage)); far below 1 means the stated sigma is too large (the "
            "reported path sigmas are then too pessimistic), far above 1 that it is too small or that the motion "
-           "model's densities are too stiff for this motion. The noise and the densities estimated from the data "
-           "themselves are the next step of the plan.")
+           "model's densities are too stiff for this motion.")
+    _validation(report, log, scene, source, numbers)
     return numbers
+
+
+def _validation(report: Report, log, scene, source: Path, numbers: dict) -> None:
+    """Held-out validation (5 folds) with the scene's noise and with the noise estimated from the stream."""
+    import time
+
+    import lt_graph as lt
+    from .noise import noise_section
+    from .validation import held_out_section
+
+    estimate = None
+    for noise in ("scene", "estimate"):
+        start = time.perf_counter()
+        if noise == "estimate":  # once, shown below; every fold runs with it
+            estimate = lt.smooth(log, scene, noise="estimate", gap_epoch_s=GAP_EPOCH_S).noise_estimate
+        result = lt.validate(log, scene, folds=5, noise=noise if estimate is None else estimate.model,
+                             gap_epoch_s=GAP_EPOCH_S)
+        numbers[f"validate_{noise}_s"] = time.perf_counter() - start
+        s = result.statistics
+        numbers[f"validate_{noise}"] = {k: s[k] for k in ("nis_mean", "nis_median", "nis_p95", "n")} | {
+            "verdict": result.verdict, "bands": {b: {k: v.get(k) for k in ("n", "nis_mean", "nis_p95")}
+                                                 for b, v in s["bands"].items()}}
+        held_out_section(report, result, f"{source.name}: held-out validation (5 folds), "
+                         + ("the starter scene's noise" if noise == "scene" else "the noise estimated from the stream"))
+        if estimate is not None:
+            noise_section(report, estimate, source.name)
 
 
 def _stated_sigmas(log, scene) -> np.ndarray:

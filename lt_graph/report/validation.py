@@ -187,9 +187,9 @@ def validation_sections(report: Report, result) -> dict:
     return result.to_json()
 
 
-def held_out_section(report: Report, result) -> dict:
+def held_out_section(report: Report, result, title: str | None = None) -> dict:
     """The compact section of the smooth report: the numbers, the verdict, the QQ plot."""
-    s = report.section("Held-out check of the stated uncertainty")
+    s = report.section(title or "Held-out check of the stated uncertainty")
     s.text(verdict_words(result))
     s.text(_method_text(result))
     s.table(_HEADER, numbers_rows(result))
