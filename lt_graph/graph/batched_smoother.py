@@ -161,7 +161,7 @@ def smooth_batched(log: Log, scene: Scene, options):
     if n_epochs:
         covariance_path = marginals.position_covariances(problem.epoch_keys, "ct") if marginals is not None \
             else np.full((n_epochs, 3, 3), np.nan)
-        path = path_of(problem.epoch_times, values.states, covariance_path, problem.interval_modes)
+        path = path_of(problem.epoch_times, values.states, covariance_path, problem.interval_modes, scene)
     parameters, warnings = apply_observability(parameters, observability, scene)
     seconds["marginals"] += time.perf_counter() - start
     return SmootherResult(path, parameters, model, full_values, filtered, whitened, names, covariance, solves,
@@ -287,7 +287,7 @@ def _smooth_segmented(log, scene, options, seconds, motion, filtered, states, mo
     parameters = ParameterSet(parameters.parameters, float(np.sqrt(np.mean(finite**2))) if finite.size else None,
                               int(finite.size))
     path = path_of(times, final_states, positions if positions is not None else np.full((len(times), 3, 3), np.nan),
-                   problem.interval_modes)
+                   problem.interval_modes, scene)
     seconds["marginals"] = time.perf_counter() - start
     start = time.perf_counter()
     observability = observability_batched(problem, values, scene, model) if model.unknowns else None

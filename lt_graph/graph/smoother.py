@@ -494,7 +494,7 @@ def _smooth(log: Log, scene: Scene, options: SmootherOptions) -> SmootherResult:
     parameters = ParameterSet(parameters.parameters, float(np.sqrt(np.mean(finite**2))) if finite.size else None,
                               int(finite.size))
     if model.epoch_keys:
-        path = _path(model, values, marginals)
+        path = _path(model, values, marginals, scene)
     seconds["marginals"] = time.perf_counter() - start
     start = time.perf_counter()
     observability = None
@@ -516,23 +516,33 @@ def _warm_start(model: ModelGraph, values: gtsam.Values) -> gtsam.Values:
     return gtsam.Values(values)
 
 
-def _path(model: ModelGraph, values: gtsam.Values, marginals: Marginals | None) -> PathEstimate:
+def _path(model: ModelGraph, values: gtsam.Values, marginals: Marginals | None, scene: Scene | None = None
+          ) -> PathEstimate:
     states = _states_of(model, values)
     if marginals is not None:
         covariance = marginals.position_covariances(model.epoch_keys, "ct")
     else:
         covariance = np.full((len(states), 3, 3), np.nan)
-    return path_of(model.epoch_times, states, covariance, model.interval_modes)
+    return path_of(model.epoch_times, states, covariance, model.interval_modes, scene)
 
 
-def path_of(times: np.ndarray, states: np.ndarray, covariance: np.ndarray, interval_modes: list[str]) -> PathEstimate:
-    """The path rows: positions, velocities, position covariances, the modes as one-hot columns."""
+def path_of(times: np.ndarray, states: np.ndarray, covariance: np.ndarray, interval_modes: list[str],
+            scene: Scene | None = None) -> PathEstimate:
+    """The path rows: positions, velocities, position covariances, and the modes: with a ``scene`` that has a
+    motion model, the smoothed mode probabilities (:func:`lt_graph.graph.mode_posterior.path_mode_probabilities`,
+    the forward-backward posterior over the smoothed accelerations; the interval factors' modes are CT almost
+    everywhere and carry no meaning, docs/anees.md); else the interval modes as one-hot columns."""
     layout = MODELS["ct"]
-    modes = {m: np.zeros(len(states)) for m in MODE_NAMES}
-    if len(states):
-        modes[interval_modes[0] if interval_modes else "cv"][0] = 1.0
-        for k, mode in enumerate(interval_modes):
-            modes[mode][k + 1] = 1.0
+    if scene is not None and scene.motion is not None and len(states):
+        from .mode_posterior import path_mode_probabilities
+
+        modes = path_mode_probabilities(states, tuple(scene.motion.models), scene.motion.transition_matrix)
+    else:
+        modes = {m: np.zeros(len(states)) for m in MODE_NAMES}
+        if len(states):
+            modes[interval_modes[0] if interval_modes else "cv"][0] = 1.0
+            for k, mode in enumerate(interval_modes):
+                modes[mode][k + 1] = 1.0
     return PathEstimate(times, states[:, layout.position_index], states[:, layout.velocity_index],
                         covariance, modes)
 
