@@ -188,7 +188,7 @@ def noise_problem(log: Log, scene: Scene, options, noise, values: BatchValues, m
     from .smoother import motion_settings
 
     motion = motion_settings(scene, options)
-    states = values.states
+    states = values.states if values.states is not None else np.zeros((0, 10))
     if log.kinematic.any() and len(states):
         times, row_epoch = _row_epochs(log, options)
         velocity = np.zeros((len(log), 3))

@@ -60,7 +60,15 @@ HEAVY_TAIL_LR = 10.0
 MIN_DOF, MAX_DOF = 2.5, 200.0
 PSD_ROWS = {"cv": 6, "ca": 9, "ct": 9}
 #: a reading enters the noise fit when each direction of its residual keeps this much of its variance
-MIN_REDUNDANCY = 0.2  # the psd-scaled whitened rows of an interval (factors.switching)
+MIN_REDUNDANCY = 0.2
+#: informative readings per noise unknown below which a tracker's noise is left at the scene's (undetermined)
+MIN_READINGS_PER_UNKNOWN = 10
+
+
+def informative_count(e: np.ndarray) -> int:
+    """Readings that enter the fit (rows of deflated residuals without NaN and not all zero)."""
+    finite = np.isfinite(e).all(axis=1)
+    return int(np.count_nonzero(finite & (np.abs(np.nan_to_num(e)).sum(axis=1) > 0)))  # the psd-scaled whitened rows of an interval (factors.switching)
 
 
 @dataclass
@@ -168,12 +176,7 @@ def _deflated(stats: ReadingStatistics, noise: TrackerNoise) -> np.ndarray:
 
 
 def _model_covariances(stats: ReadingStatistics, noise: TrackerNoise, offset: bool = True) -> np.ndarray:
-    sigma = noise.sigmas(stats.distance)
-    cov = np.zeros((len(sigma), 3, 3))
-    cov[:, [0, 1, 2], [0, 1, 2]] = sigma ** 2
-    if noise.sigma_time_s > 0.0:
-        u = stats.direction
-        cov += noise.sigma_time_s ** 2 * u[:, :, None] * u[:, None, :]
+    cov = noise.covariances(stats.distance, stats.direction)
     if offset and stats.offset is not None:
         cov += stats.offset
     return cov
@@ -254,7 +257,10 @@ def _per_reading_nll(stats: ReadingStatistics, e: np.ndarray, noise: TrackerNois
 
 def fit_reading_noise(stats: ReadingStatistics, e: np.ndarray, layout: _Layout, start: TrackerNoise,
                       dof: float | None) -> tuple[TrackerNoise, float]:
-    """The maximum-likelihood ``TrackerNoise`` of deflated residuals ``e`` (and its total NLL)."""
+    """The maximum-likelihood ``TrackerNoise`` of deflated residuals ``e`` (and its total NLL); ``start`` as it
+    is when fewer than :data:`MIN_READINGS_PER_UNKNOWN` informative readings per unknown are left."""
+    if informative_count(e) < MIN_READINGS_PER_UNKNOWN * layout.size():
+        return start, _nll_at(stats, e, start, dof)
     def total(x):
         value = float(np.sum(_per_reading_nll(stats, e, layout.unpack(x), dof)))
         return value if math.isfinite(value) else 1e300
@@ -634,6 +640,18 @@ def _named(model: NoiseModel, layouts, covariances, psd_sigma, stats, deflated) 
         noise = model.trackers[t]
         cov = covariances.get(t)
         sd = np.sqrt(np.abs(np.diag(cov))) if cov is not None else None
+        e = deflated.get(t)
+        if e is None or informative_count(e) < MIN_READINGS_PER_UNKNOWN * layout.size():
+            reason = (f"not determined: {0 if e is None else informative_count(e)} of the log's readings of {t} "
+                      "are redundant enough to show their noise (a point read once, or a path that follows its "
+                      "readings, says nothing about it); the scene's value is kept")
+            kind = next((s.kind for s in stats if s.tracker_id == t), "spherical")
+            for c in np.flatnonzero(layout.floor_scale > 0):
+                out.append(ParameterEstimate(f"{t}.sigma_{COMPONENTS[kind][c]}", float(noise.floor[c]), None,
+                                             reason=reason))
+            continue
+        if sd is not None and not np.all(np.isfinite(sd)):
+            sd = None
         kind = next(s.kind for s in stats if s.tracker_id == t)
         comps = np.flatnonzero(layout.floor_scale > 0)
         for i, c in enumerate(comps):

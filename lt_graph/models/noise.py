@@ -53,6 +53,17 @@ class TrackerNoise:
         d = np.asarray(distance_m, float)[:, None]
         return np.asarray(self.floor, float)[None, :] + np.asarray(self.per_metre, float)[None, :] * d
 
+    def covariances(self, distance_m: np.ndarray, direction: np.ndarray | None = None) -> np.ndarray:
+        """(n, 3, 3) ``R = diag(sigma_c(d)^2) + sigma_t^2 u u^T`` (module docstring); ``direction`` the rows'
+        ``u`` (:func:`timing_directions`), None: no time-stamp term."""
+        sigma = self.sigmas(distance_m)
+        cov = np.zeros((len(sigma), 3, 3))
+        cov[:, [0, 1, 2], [0, 1, 2]] = sigma ** 2
+        if self.sigma_time_s > 0.0 and direction is not None:
+            u = np.asarray(direction, float)
+            cov += self.sigma_time_s ** 2 * u[:, :, None] * u[:, None, :]
+        return cov
+
 
 @dataclass(frozen=True)
 class NoiseModel:
@@ -86,20 +97,19 @@ class NoiseModel:
                 sigmas = tracker.cartesian_sigmas if instrument_of(tracker).name == "cartesian" \
                     else tracker.measurement_sigmas
                 out[rows] = np.diag(np.nan_to_num(sigmas) ** 2)
+        for noise, tracker, rows in self._modelled(log, scene):
+            direction = None if velocity_m_s is None or noise.sigma_time_s <= 0.0 else \
+                timing_directions(tracker, readings[rows], np.asarray(velocity_m_s, float)[rows])
+            out[rows] = noise.covariances(reading_distances(tracker, readings[rows]), direction)
+        return out
+
+    def _modelled(self, log: Log, scene: Scene):
+        """``(TrackerNoise, TrackerSpec, rows)`` of every tracker of ``log`` this model names (with rows)."""
         for k, tracker_id in enumerate(log.tracker_ids):
             noise = self.trackers.get(tracker_id)
             rows = np.flatnonzero(log.tracker == k)
-            if noise is None or not len(rows):
-                continue
-            tracker = scene.tracker(tracker_id)
-            sigma = noise.sigmas(reading_distances(tracker, readings[rows]))
-            cov = np.zeros((len(rows), 3, 3))
-            cov[:, [0, 1, 2], [0, 1, 2]] = sigma ** 2
-            if noise.sigma_time_s > 0.0 and velocity_m_s is not None:
-                u = timing_directions(tracker, readings[rows], np.asarray(velocity_m_s, float)[rows])
-                cov += noise.sigma_time_s ** 2 * u[:, :, None] * u[:, None, :]
-            out[rows] = cov
-        return out
+            if noise is not None and len(rows):
+                yield noise, scene.tracker(tracker_id), rows
 
     def with_reading_sigmas(self, log: Log, scene: Scene) -> Log:
         """``log`` with every modelled tracker's rows carrying ``sigma_c(d)`` as their own per-reading sigmas
@@ -112,12 +122,7 @@ class NoiseModel:
                    for name in ("sigma_range_m", "sigma_azimuth_rad", "sigma_zenith_rad",
                                 "sigma_x_m", "sigma_y_m", "sigma_z_m")}
         touched = set()
-        for k, tracker_id in enumerate(log.tracker_ids):
-            noise = self.trackers.get(tracker_id)
-            rows = np.flatnonzero(log.tracker == k)
-            if noise is None or not len(rows):
-                continue
-            tracker = scene.tracker(tracker_id)
+        for noise, tracker, rows in self._modelled(log, scene):
             sigma = noise.sigmas(reading_distances(tracker, readings[rows]))
             names = ("sigma_x_m", "sigma_y_m", "sigma_z_m") if instrument_of(tracker).name == "cartesian" \
                 else ("sigma_range_m", "sigma_azimuth_rad", "sigma_zenith_rad")
