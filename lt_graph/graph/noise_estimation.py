@@ -44,6 +44,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 from scipy.optimize import minimize
 from scipy.special import gammaln
 
@@ -233,26 +234,80 @@ class _Layout:
 
 
 def _per_reading_nll(stats: ReadingStatistics, e: np.ndarray, noise: TrackerNoise, dof: float | None) -> np.ndarray:
-    """Each reading's negative log-likelihood of its deflated residual under ``noise`` (and ``dof``)."""
-    cov = _model_covariances(stats, noise)
-    out = np.zeros(len(e))
-    for idx, rows in stats.patterns():
-        r = cov[np.ix_(rows, idx, idx)]
-        sign, logdet = np.linalg.slogdet(r)
-        if not (sign > 0).all():
-            out[rows] = np.inf
-            continue
-        x = e[np.ix_(rows, idx)]
-        d2 = np.einsum("ni,ni->n", x, np.linalg.solve(r, x[:, :, None])[:, :, 0])
-        k = len(idx)
-        skip = ~np.isfinite(d2)
-        if dof is None:
-            out[rows] = 0.5 * (logdet + d2 + k * math.log(2 * math.pi))
-        else:
-            out[rows] = (0.5 * logdet - gammaln(0.5 * (dof + k)) + gammaln(0.5 * dof) + 0.5 * k * math.log(dof * math.pi)
-                         + 0.5 * (dof + k) * np.log1p(d2 / dof))
-        out[rows] = np.where(skip, 0.0, out[rows])
+    """Each reading's negative log-likelihood of its deflated residual under ``noise`` (and ``dof``); 0 for a
+    reading outside the fit (NaN residual), inf where the model's covariance is not positive definite."""
+    out = np.empty(len(e))
+    offset = stats.offset if stats.offset is not None else np.zeros((0, 3, 3))
+    _nll_rows(np.ascontiguousarray(e, float), np.ascontiguousarray(noise.sigmas(stats.distance)),
+              np.ascontiguousarray(stats.direction, float), float(noise.sigma_time_s) ** 2,
+              np.ascontiguousarray(offset, float), np.ascontiguousarray(stats.present, bool),
+              -1.0 if dof is None else float(dof), out)
+    if dof is not None:
+        k = stats.present.sum(axis=1)
+        out += np.where(np.isfinite(e).all(axis=1) & (k > 0),
+                        gammaln(0.5 * dof) - gammaln(0.5 * (dof + k)) + 0.5 * k * math.log(dof * math.pi), 0.0)
     return out
+
+
+@njit(cache=True)
+def _nll_rows(e, sigma, u, time_variance, offset, present, dof, out):
+    """Per row over its present components: ``0.5 (log det R + d2 + k log 2 pi)`` (Gaussian, ``dof < 0``) or the
+    Student-t's ``0.5 log det R + 0.5 (dof + k) log(1 + d2 / dof)`` (its constant added by the caller), with
+    ``R = diag(sigma^2) + time_variance u u^T (+ offset)`` (:meth:`TrackerNoise.covariances`) formed in place and
+    factorised by Cholesky on the k x k block (compiled: the fit evaluates it thousands of times)."""
+    n = e.shape[0]
+    has_offset = offset.shape[0] > 0
+    idx = np.empty(3, np.int64)
+    lower = np.zeros((3, 3))
+    y = np.empty(3)
+    for r in range(n):
+        k = 0
+        bad = False
+        for c in range(3):
+            if present[r, c]:
+                if not math.isfinite(e[r, c]):
+                    bad = True
+                idx[k] = c
+                k += 1
+        if bad or k == 0:
+            out[r] = 0.0
+            continue
+        logdet = 0.0
+        ok = True
+        for i in range(k):
+            for j in range(i + 1):
+                a, b = idx[i], idx[j]
+                acc = time_variance * u[r, a] * u[r, b]
+                if a == b:
+                    acc += sigma[r, a] * sigma[r, a]
+                if has_offset:
+                    acc += offset[r, a, b]
+                for l in range(j):
+                    acc -= lower[i, l] * lower[j, l]
+                if i == j:
+                    if acc <= 0.0:
+                        ok = False
+                        break
+                    lower[i, i] = math.sqrt(acc)
+                    logdet += 2.0 * math.log(lower[i, i])
+                else:
+                    lower[i, j] = acc / lower[j, j]
+            if not ok:
+                break
+        if not ok:
+            out[r] = math.inf
+            continue
+        d2 = 0.0
+        for i in range(k):
+            acc = e[r, idx[i]]
+            for l in range(i):
+                acc -= lower[i, l] * y[l]
+            y[i] = acc / lower[i, i]
+            d2 += y[i] * y[i]
+        if dof < 0.0:
+            out[r] = 0.5 * (logdet + d2 + k * math.log(2.0 * math.pi))
+        else:
+            out[r] = 0.5 * logdet + 0.5 * (dof + k) * math.log1p(d2 / dof)
 
 
 def fit_reading_noise(stats: ReadingStatistics, e: np.ndarray, layout: _Layout, start: TrackerNoise,
@@ -291,9 +346,10 @@ def _sandwich(stats, e, layout: _Layout, noise: TrackerNoise, dof: float | None)
             hi, lo = xx.copy(), xx.copy()
             hi[j] += step[j]
             lo[j] = max(lo[j] - step[j], lower[j] if lower[j] > 0 else -np.inf)
-            g[:, j] = (_per_reading_nll(stats, e, layout.unpack(hi), dof)
-                       - _per_reading_nll(stats, e, layout.unpack(lo), dof)) / (hi[j] - lo[j])
-        return g
+            with np.errstate(invalid="ignore"):
+                g[:, j] = (_per_reading_nll(stats, e, layout.unpack(hi), dof)
+                           - _per_reading_nll(stats, e, layout.unpack(lo), dof)) / (hi[j] - lo[j])
+        return np.where(np.isfinite(g), g, 0.0)  # a reading outside the model's domain there: no score
     g = scores(x)
     b = g.T @ g
     a = np.zeros((m, m))

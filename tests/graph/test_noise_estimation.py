@@ -84,3 +84,29 @@ def test_the_estimate_goes_to_parameters_json_and_the_report(scaled_estimate, tm
 
     again = noise_model_from_parameters(read_parameters(tmp_path / "parameters.json"), result.scene)
     assert np.allclose(again.trackers["T1"].floor, result.noise_estimate.model.trackers["T1"].floor, rtol=1e-12)
+
+
+@pytest.mark.parametrize("dof", [None, 4.0])
+def test_the_fits_likelihood_is_scipys_multivariate_normal_and_t(dof):
+    from scipy import stats
+
+    from lt_graph.graph.noise_estimation import ReadingStatistics, _per_reading_nll
+
+    rng = np.random.default_rng(1)
+    n = 300
+    present = rng.random((n, 3)) > 0.2
+    e = np.where(present, rng.normal(size=(n, 3)) * 1e-5, 0.0)
+    s = ReadingStatistics("T1", "spherical", e, present, np.zeros((n, 3, 3)), rng.uniform(2, 8, n),
+                          rng.normal(size=(n, 3)) * 0.3)
+    noise = TrackerNoise((1e-5, 2e-5, 1.5e-5), (1e-6, 0.0, 0.0), 3e-5)
+    cov = noise.covariances(s.distance, s.direction)
+    got = _per_reading_nll(s, e, noise, dof)
+    for i in range(n):
+        idx = np.flatnonzero(present[i])
+        if not len(idx):
+            assert got[i] == 0.0
+            continue
+        c, x = cov[i][np.ix_(idx, idx)], e[i, idx]
+        law = stats.multivariate_normal(np.zeros(len(idx)), c) if dof is None else \
+            stats.multivariate_t(np.zeros(len(idx)), c, df=dof)
+        assert got[i] == pytest.approx(-law.logpdf(x), abs=1e-9)
