@@ -499,7 +499,8 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
         trackers, dof = _fit_readings(stats, deflated, layouts, trackers, heavy_tails, model.dof)
         psd = dict(model.psd or {})
         if motion and modes:
-            for mode, (q, sq, n) in _motion_update(problem, values, chain_cov, lag_cov, psd).items():
+            used = problem.motion.psd  # the densities the smooth used (the smoother's jerk floor applied)
+            for mode, (q, sq, n) in _motion_update(problem, values, chain_cov, lag_cov, used).items():
                 psd[mode] = q
                 psd_sigma[mode] = (sq, n)
         new = NoiseModel(trackers, dof, psd or None)

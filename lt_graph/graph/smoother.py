@@ -277,14 +277,12 @@ def motion_settings(scene: Scene, options: SmootherOptions) -> MotionSettings | 
     if scene.motion is None:
         return None
     noise = options.noise
-    if noise is not None and noise.psd:  # densities estimated from the data: taken as they are
-        psd = dict(scene.motion.psd)
-        psd.update(noise.psd)
-        for name in MODE_NAMES:
-            psd.setdefault(name, psd.get("ca", 1.0))
-        psd.update(options.psd or {})
-        return MotionSettings(psd, options.turn_rate_psd, options.sigma_idle, options.sigma_switch)
     psd = dict(scene.motion.psd)
+    if noise is not None and noise.psd:
+        # densities estimated from the data replace the scene's; the jerk floor below still holds: a white-jerk
+        # density fitted to a path whose jerk comes in steps is too small for the steps themselves (the held-out
+        # NIS at motion onsets too large without it: docs/noise.md)
+        psd.update(noise.psd)
     for name in MODE_NAMES:
         psd.setdefault(name, psd.get("ca", 1.0))
     # a CT stretch of the smoother carries the speed ramps at an arc's ends (a tangential acceleration the
