@@ -279,10 +279,14 @@ def motion_settings(scene: Scene, options: SmootherOptions) -> MotionSettings | 
     noise = options.noise
     psd = dict(scene.motion.psd)
     if noise is not None and noise.psd:
-        # densities estimated from the data replace the scene's; the jerk floor below still holds: a white-jerk
-        # density fitted to a path whose jerk comes in steps is too small for the steps themselves (the held-out
-        # NIS at motion onsets too large without it: docs/noise.md)
+        # densities estimated from the data: taken as they are, without the jerk floor below (a floor tuned on the
+        # simulated cube, whose jerk comes in steps, is far too flexible for a real robot's path at 30 Hz: the
+        # held-out NIS of the real T-Probe stream 1.5 with it, 3.1 without; docs/noise.md)
         psd.update(noise.psd)
+        for name in MODE_NAMES:
+            psd.setdefault(name, psd.get("ca", 1.0))
+        psd.update(options.psd or {})
+        return MotionSettings(psd, options.turn_rate_psd, options.sigma_idle, options.sigma_switch)
     for name in MODE_NAMES:
         psd.setdefault(name, psd.get("ca", 1.0))
     # a CT stretch of the smoother carries the speed ramps at an arc's ends (a tangential acceleration the
