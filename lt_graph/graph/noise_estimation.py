@@ -60,6 +60,9 @@ HEAVY_TAIL_LR = 10.0
 #: the Student-t's dof searched in [MIN_DOF, MAX_DOF] (below 2.5 the covariance is barely finite)
 MIN_DOF, MAX_DOF = 2.5, 200.0
 PSD_ROWS = {"cv": 6, "ca": 9, "ct": 9}
+#: readings the estimation works on; a longer log is estimated on its middle stretch of this many (the noise
+#: parameters' sigmas at this size are a few per mille: more readings buy no accuracy that matters, only time)
+ESTIMATION_READINGS = 200_000
 #: a reading enters the noise fit when each direction of its residual keeps this much of its variance
 MIN_REDUNDANCY = 0.2
 #: informative readings per noise unknown below which a tracker's noise is left at the scene's (undetermined)
@@ -464,8 +467,15 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
         raise InputError(log.source or "log", "the noise estimation takes spherical and cartesian trackers (the "
                          "batched engine); Leica-corrected and gimbal-mirror readings are not estimated")
     say = _say_of(base_options)
+    if len(log) > ESTIMATION_READINGS:  # the noise is the log's, not an epoch's: its middle stretch tells it
+        full = len(log)
+        log = _middle_window(log, ESTIMATION_READINGS)
+        window_note = (f"the noise was estimated on the middle {len(log)} of the log's {full} readings "
+                       f"({log.time_s.min():.1f}-{log.time_s.max():.1f} s)")
+    else:
+        window_note = None
     floors = _resolution_floors(log)
-    notes = _floor_notes(floors, scene)
+    notes = _floor_notes(floors, scene) + ([window_note] if window_note else [])
     if timing and log.kinematic.any():
         for tracker_id, step in _time_floors(log).items():
             if np.isfinite(step):
@@ -540,6 +550,17 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
                 break
     parameters = _named(model, layouts or {}, covariances, psd_sigma, stats or [], deflated or {})
     return NoiseEstimate(model, parameters, floors, history, notes, time.perf_counter() - started)
+
+
+def _middle_window(log: Log, readings: int) -> Log:
+    """The log's middle ``readings`` rows by time (the whole log when it is no longer)."""
+    if len(log) <= readings:
+        return log
+    order = np.argsort(log.time_s, kind="stable")
+    start = (len(log) - readings) // 2
+    keep = np.zeros(len(log), bool)
+    keep[order[start:start + readings]] = True
+    return log.select(keep)
 
 
 def predictive_statistics(log: Log, scene: Scene, options, model: NoiseModel, folds=(0, 2), every: int = 5
