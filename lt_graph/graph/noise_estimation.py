@@ -746,7 +746,13 @@ def _named(model: NoiseModel, layouts, covariances, psd_sigma, stats, deflated) 
             at += len(comps)
         if layout.timing:
             sigma = None if sd is None else float(sd[at] * layout.time_scale)
-            out.append(ParameterEstimate(f"{t}.sigma_time_s", float(noise.sigma_time_s), sigma))
+            if noise.sigma_time_s <= layout.time_floor * (1.0 + 1e-9):  # on its bound: no curvature to read
+                out.append(ParameterEstimate(
+                    f"{t}.sigma_time_s", float(noise.sigma_time_s), None,
+                    reason=f"at its lower bound ({'the stamps rounding floor' if layout.time_floor else 'zero'}): "
+                           "the data show no time-stamp noise above it"))
+            else:
+                out.append(ParameterEstimate(f"{t}.sigma_time_s", float(noise.sigma_time_s), sigma))
     if model.dof is not None:
         for t in layouts:
             out.append(ParameterEstimate(f"{t}.noise_dof", float(model.dof), None,

@@ -76,8 +76,10 @@ def test_the_estimate_goes_to_parameters_json_and_the_report(scaled_estimate, tm
     result.write(tmp_path, held_out=False)
     document = json.loads((tmp_path / "parameters.json").read_text())
     names = {p["name"]: p for p in document["parameters"]}
-    for name in ("T1.sigma_range_m", "T1.sigma_azimuth_rad", "T1.sigma_zenith_rad", "T1.sigma_time_s"):
-        assert names[name]["sigma"] is not None and names[name]["sigma"] >= 0
+    for name in ("T1.sigma_range_m", "T1.sigma_azimuth_rad", "T1.sigma_zenith_rad"):
+        assert names[name]["sigma"] is not None and names[name]["sigma"] > 0
+    timing = names["T1.sigma_time_s"]  # a sigma, or null with the reason (an estimate on its bound)
+    assert (timing["sigma"] is not None and timing["sigma"] > 0) or "bound" in timing["reason"]
     assert any(n.startswith("motion.psd.") for n in names)
     assert "noise estimated from the log" in (tmp_path / "report.html").read_text()
     from lt_graph.io.parameters import read_parameters
