@@ -28,10 +28,10 @@ wrong *sequence*); both agree where the posterior is confident.
 Which costs.  Over the switching factors' own costs (:func:`lt_graph.graph.smoother.state_costs`) the posterior is
 as degenerate as the Viterbi sequence: at states smoothed under a mode, the richer mode always wins (CT over CA
 by its turn-rate row, CA over CV by its acceleration rows: a tight continuation density against CV's broad idle
-tie), so both say CT on ~99 % of the cube (docs/anees.md).  :func:`kinematic_costs` compares the modes fairly, as
-densities of the same three numbers (the smoothed acceleration along and across the velocity), and
-:func:`path_mode_probabilities` is the posterior over them that the path rows carry: its arg-max is the true mode on
-93-94 % of the cube's epochs.
+tie), so both say CT almost everywhere (figures: docs/anees.md).  :func:`kinematic_costs` compares the modes
+fairly, as densities of the same three numbers (the smoothed acceleration along and across the velocity), and
+:func:`path_mode_probabilities` is the posterior over them that the path rows carry (its agreement with the
+simulated truth: docs/anees.md).
 
 Per-epoch probabilities (:func:`epoch_probabilities`) follow :func:`lt_graph.graph.smoother.path_of`: row
 ``k + 1`` takes interval ``k``'s probabilities, row 0 the first interval's.
@@ -195,8 +195,7 @@ def path_mode_probabilities(states: np.ndarray, models: tuple[str, ...], transit
                             ) -> dict[str, np.ndarray]:
     """The path rows' smoothed mode probabilities (``{"cv": p, "ca": p, "ct": p}``, n_epochs each) from the
     smoothed ``states`` (n_epochs, 10): the forward-backward posterior over :func:`kinematic_costs` with the
-    scene's ``models`` and Markov ``transition``, laid out by :func:`epoch_probabilities`.  Their arg-max is the
-    true mode on 93-94 % of the cube's epochs (docs/anees.md)."""
+    scene's ``models`` and Markov ``transition``, laid out by :func:`epoch_probabilities`."""
     states = np.asarray(states, float)
     if len(states) < 2:
         return {m: np.full(len(states), 1.0 if m == "cv" else 0.0) for m in MODE_NAMES}

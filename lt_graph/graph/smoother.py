@@ -280,8 +280,8 @@ def motion_settings(scene: Scene, options: SmootherOptions) -> MotionSettings | 
     psd = dict(scene.motion.psd)
     if noise is not None and noise.psd:
         # densities estimated from the data: taken as they are, without the jerk floor below (a floor tuned on the
-        # simulated cube, whose jerk comes in steps, is far too flexible for a real robot's path at 30 Hz: the
-        # held-out NIS of the real T-Probe stream 1.5 with it, 3.1 without; docs/noise.md)
+        # simulated cube, whose jerk comes in steps, is far too flexible for a real robot's slower path: the held-out
+        # check of a real stream then calls its sigmas far too large; figures both ways in docs/noise.md)
         psd.update(noise.psd)
         for name in MODE_NAMES:
             psd.setdefault(name, psd.get("ca", 1.0))
