@@ -136,3 +136,18 @@ def test_path_mode_probabilities_rows():
     assert np.all(out["cv"] > 0.5)  # at rest
     one = path_mode_probabilities(states[:1], MODELS, np.eye(3))
     assert one["cv"][0] == 1.0 and one["ct"][0] == 0.0
+
+
+def test_the_smoothed_mode_probabilities_name_the_true_mode_on_the_cube():
+    # the path's mode columns (smoothed probabilities): their arg-max against the simulated truth's mode
+    import lt_graph as lt
+
+    log, scene = lt.read("datasets/cube/log.csv", "datasets/cube/scene.toml")
+    log = log.select(log.time_s < 12.0)
+    result = lt.smooth(log, scene)
+    truth = np.genfromtxt("datasets/cube/truth.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    true_mode = dict(zip(np.round(truth["time_s"], 7), truth["mode"]))
+    names = np.array(["cv", "ca", "ct"])
+    best = names[np.argmax([result.path.modes[m] for m in names], axis=0)]
+    expected = np.array([true_mode[t] for t in np.round(result.path.time_s, 7)])
+    assert np.mean(best == expected) >= 0.9
