@@ -332,10 +332,13 @@ def _marginal_epoch(lower, m_transposed, has_next, nxt, xk, border_covariance, i
 
 
 @njit(cache=True)
-def _chain_marginals(D, E, X, border_covariance, index, out):
-    """Selected inversion (module docstring): ``out[k] = Sigma_kk[index, index]`` for every epoch."""
+def _chain_marginals(D, E, X, border_covariance, index, out, lag):
+    """Selected inversion (module docstring): ``out[k] = Sigma_kk[index, index]`` for every epoch; and, when
+    ``lag`` is not empty (``index`` then every component), ``lag[k] = Sigma_{k+1,k}``: the step's
+    ``U = Sigma_{k+1} M_k L_k^-1`` (``Sigma_{k+1,k} = -U`` on the chain) plus the border's ``X_{k+1} S^-1 X_k^T``."""
     n, s, nb = D.shape[0], D.shape[1], X.shape[2]
     m = index.shape[0]
+    with_lag = lag.shape[0] > 0
     nxt, sigma, z = np.zeros((s, s)), np.zeros((s, s)), np.empty((s, s))
     t, u, xs = np.empty((s, s)), np.empty((s, s)), np.empty((m, nb))
     mt = np.zeros((s, s))
@@ -343,29 +346,16 @@ def _chain_marginals(D, E, X, border_covariance, index, out):
         if k < n - 1:
             mt[:, :] = E[k].T
         _marginal_epoch(D[k], mt, k < n - 1, nxt, X[k], border_covariance, index, out[k], z, sigma, t, u, xs)
-
-
-@njit(cache=True)
-def _chain_marginals_lag(D, E, X, border_covariance, out, lag):
-    """:func:`_chain_marginals` over every component, and ``lag[k] = Sigma_{k+1,k}``: the selected inversion's
-    ``U = Sigma_{k+1} M_k L_k^-1`` of the step (``Sigma_{k+1,k} = -U`` on the chain) plus the border's
-    ``X_{k+1} S^-1 X_k^T``."""
-    n, s, nb = D.shape[0], D.shape[1], X.shape[2]
-    index = np.arange(s)
-    nxt, sigma, z = np.zeros((s, s)), np.zeros((s, s)), np.empty((s, s))
-    t, u, xs = np.empty((s, s)), np.empty((s, s)), np.empty((s, nb))
-    mt = np.zeros((s, s))
-    for k in range(n - 1, -1, -1):
-        if k < n - 1:
-            mt[:, :] = E[k].T
-        _marginal_epoch(D[k], mt, k < n - 1, nxt, X[k], border_covariance, index, out[k], z, sigma, t, u, xs)
-        if k < n - 1:  # xs = X_k S^-1 after the step
+        if with_lag and k < n - 1:  # xs = X_k S^-1 after the step
             for i in range(s):
                 for j in range(s):
                     acc = -u[i, j]
                     for c in range(nb):
                         acc += X[k + 1, i, c] * xs[j, c]
                     lag[k, i, j] = acc
+
+
+_NO_LAG = np.zeros((0, 1, 1))  # _chain_marginals without the lag-one blocks
 
 
 @njit(cache=True)
@@ -495,7 +485,8 @@ class ArrowSystem:
             self.coupling.marginals(self, border_covariance, index, chain)
         elif len(chain):
             _chain_border_solve(self.chain_diagonal, self.chain_next, self.chain_border)
-            _chain_marginals(self.chain_diagonal, self.chain_next, self.chain_border, border_covariance, index, chain)
+            _chain_marginals(self.chain_diagonal, self.chain_next, self.chain_border, border_covariance, index, chain,
+                             _NO_LAG)
         if len(points):
             _point_border_solve(self.point_diagonal, self.point_border)
             _point_marginals(self.point_diagonal, self.point_border, border_covariance, points)
@@ -518,8 +509,8 @@ def joint_marginals(system: "ArrowSystem") -> tuple[np.ndarray, np.ndarray, np.n
     points = np.empty(system.point_diagonal.shape)
     if n:
         _chain_border_solve(system.chain_diagonal, system.chain_next, system.chain_border)
-        _chain_marginals_lag(system.chain_diagonal, system.chain_next, system.chain_border, border_covariance, chain,
-                             lag)
+        _chain_marginals(system.chain_diagonal, system.chain_next, system.chain_border, border_covariance,
+                         np.arange(s, dtype=np.int64), chain, lag)
     if len(points):
         _point_border_solve(system.point_diagonal, system.point_border)
         _point_marginals(system.point_diagonal, system.point_border, border_covariance, points)

@@ -32,7 +32,7 @@ import gtsam
 import numpy as np
 
 from ..types import Log, Scene
-from .arrow import NotPositiveDefinite, _border_inverse, _border_solve, _chain_border_solve, _chain_marginals
+from .arrow import _NO_LAG, NotPositiveDefinite, _border_inverse, _border_solve, _chain_border_solve, _chain_marginals
 from .arrow import ArrowSystem, _back_chain, _factor_chain, _schur
 from .batched import BatchProblem
 from .solver import SolverParams, SolverResult, next_lambda, outer_verdict, trial_verdict
@@ -150,7 +150,7 @@ class SegmentWorker:
         if self.n > 2:
             _chain_border_solve(s.chain_diagonal, s.chain_next, s.chain_border)
             _chain_marginals(s.chain_diagonal, s.chain_next, s.chain_border, ext_covariance,
-                             np.array([0, 3, 6], np.int64), out)
+                             np.array([0, 3, 6], np.int64), out, _NO_LAG)
         return out
 
 
