@@ -20,7 +20,7 @@ import numpy as np
 
 from .arrow import NotPositiveDefinite
 from .batched import BatchProblem, BatchValues
-from .solver import SolverParams, SolverResult, next_lambda, outer_verdict, trial_verdict
+from .solver import SolverParams, SolverResult, outer_verdict, search_lambda
 
 __all__ = ["optimize_batched"]
 
@@ -70,36 +70,25 @@ def optimize_batched(problem: BatchProblem, initial: BatchValues, params: Solver
             iterations += 1
             inner += 1
         else:
-            while True:  # tryLambda until it returns true
+            def attempt(lam):
                 try:  # linearised and factorised in one pass with this lambda (a rejected step repeats it)
                     system, old_linear = problem.linearize_factored(values, lam)
                     delta = system.solve(lam, in_place=True)
-                    gradient_step = system.gradient_step
                 except NotPositiveDefinite:
-                    delta = None
-                success = stop_search = False
-                new_values = None
-                fidelity = 0.0  # unused by a rejected step's lambda update (a failed factorisation's too)
-                if delta is not None:
-                    lin_change = -0.5 * gradient_step + 0.5 * lam * _dot(delta, delta)
-                    if lin_change >= 0.0:
-                        new_values = trial = problem.retract(values, delta, out=trial)
-                        new_error = problem.error(new_values)
-                        success, stop_search, fidelity = trial_verdict(p, error, new_error, lin_change, old_linear)
-                if success:
-                    values, trial = new_values, values
-                    error = new_error
-                    lam, factor = next_lambda(p, lam, factor, True, fidelity)
-                    iterations += 1
-                    inner += 1
-                    break
-                if stop_search:
-                    break
-                lam, factor = next_lambda(p, lam, factor, False, fidelity)
-                inner += 1
-                if lam >= p.lambda_upper_bound:
-                    reason = "lambda reached lambda_upper_bound"
-                    break
+                    return None
+
+                def evaluate():
+                    nonlocal trial
+                    trial = problem.retract(values, delta, out=trial)
+                    return problem.error(trial)
+                return -0.5 * system.gradient_step + 0.5 * lam * _dot(delta, delta), old_linear, evaluate
+
+            accepted, error, lam, factor, tries, why = search_lambda(p, lam, factor, error, attempt)
+            inner += tries
+            if accepted:
+                values, trial = trial, values
+                iterations += 1
+            reason = why or reason
         result.errors.append(error)
         if progress is not None:
             progress(iterations, error)

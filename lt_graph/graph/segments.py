@@ -35,7 +35,7 @@ from ..types import Log, Scene
 from .arrow import _NO_LAG, NotPositiveDefinite, _border_inverse, _border_solve, _chain_border_solve, _chain_marginals
 from .arrow import ArrowSystem, _back_chain, _factor_chain, _schur
 from .batched import BatchProblem
-from .solver import SolverParams, SolverResult, next_lambda, outer_verdict, trial_verdict
+from .solver import SolverParams, SolverResult, outer_verdict, search_lambda
 
 __all__ = ["SegmentWorker", "SegmentedProblem", "segment_bounds", "optimize_segmented"]
 
@@ -287,32 +287,22 @@ def optimize_segmented(problem: SegmentedProblem, params: SolverParams | None = 
     converged = False
     while True:
         current = error
-        while True:
+        step: dict = {}
+
+        def attempt(lam):
             try:
                 _, border, gdot, sq, new_error, old_linear = problem.trial(lam)
-                ok = True
             except NotPositiveDefinite:
-                ok = False
-            success = stop_search = False
-            fidelity = 0.0
-            if ok:
-                lin_change = -0.5 * gdot + 0.5 * lam * sq
-                if lin_change >= 0.0:
-                    success, stop_search, fidelity = trial_verdict(p, error, new_error, lin_change, old_linear)
-            if success:
-                problem.accept(border)
-                error = new_error
-                lam, factor = next_lambda(p, lam, factor, True, fidelity)
-                iterations += 1
-                inner += 1
-                break
-            if stop_search:
-                break
-            lam, factor = next_lambda(p, lam, factor, False, fidelity)
-            inner += 1
-            if lam >= p.lambda_upper_bound:
-                reason = "lambda reached lambda_upper_bound"
-                break
+                return None
+            step["border"] = border
+            return -0.5 * gdot + 0.5 * lam * sq, old_linear, lambda: new_error
+
+        accepted, error, lam, factor, tries, why = search_lambda(p, lam, factor, error, attempt)
+        inner += tries
+        if accepted:
+            problem.accept(step["border"])
+            iterations += 1
+        reason = why or reason
         result.errors.append(error)
         stop, converged, reason = outer_verdict(p, iterations, current, error, reason)
         if stop:

@@ -278,6 +278,39 @@ def next_lambda(p: SolverParams, lam: float, factor: float, success: bool, fidel
     return lam * factor, factor if p.use_fixed_lambda_factor else 2.0 * factor
 
 
+def search_lambda(p: SolverParams, lam: float, factor: float, error: float, attempt
+                  ) -> tuple[bool, float, float, float, int, str]:
+    """GTSAM's ``tryLambda`` loop, for every engine's Levenberg-Marquardt: damped steps with growing lambda until
+    one is accepted, the search stops (no relative change) or lambda reaches its upper bound.
+
+    ``attempt(lam)``: None when the damped system cannot be solved, else ``(linearised decrease, linearised
+    error at zero, new_error)`` with ``new_error()`` the nonlinear error at the step (called only for a
+    non-negative decrease).  Returns ``(accepted, error, lambda, factor, inner iterations, reason)``: when
+    accepted, the step is the last one ``attempt`` made, for the caller to take (reason non-empty at the upper
+    bound).
+    """
+    tries = 0
+    while True:
+        trial = attempt(lam)
+        success = stop_search = False
+        fidelity = 0.0  # unused by a rejected step's lambda update
+        new_error = error
+        if trial is not None:
+            lin_change, old_linear, evaluate = trial
+            if lin_change >= 0.0:
+                new_error = evaluate()
+                success, stop_search, fidelity = trial_verdict(p, error, new_error, lin_change, old_linear)
+        if success:
+            lam, factor = next_lambda(p, lam, factor, True, fidelity)
+            return True, new_error, lam, factor, tries + 1, ""
+        if stop_search:
+            return False, error, lam, factor, tries, ""
+        lam, factor = next_lambda(p, lam, factor, False, fidelity)
+        tries += 1
+        if lam >= p.lambda_upper_bound:
+            return False, error, lam, factor, tries, "lambda reached lambda_upper_bound"
+
+
 def outer_verdict(p: SolverParams, iterations: int, current: float, error: float, reason: str
                   ) -> tuple[bool, bool, str]:
     """``NonlinearOptimizer::defaultOptimize``'s stop after an outer iteration: ``(stop, converged, reason)``."""
@@ -335,35 +368,29 @@ def optimize(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, params: S
             inner += 1
         else:
             sqrt_diag = _sqrt_hessian_diagonal(linear, dims, p) if p.diagonal_damping else None
-            while True:  # tryLambda until it returns true
+            step: dict = {}
+
+            def attempt(lam):
                 system = gtsam.GaussianFactorGraph()
                 system.push_back(linear)
                 system.push_back(damping.graph(lam, sqrt_diag))
                 delta = _solve(system, plan)
-                success = stop_search = False
-                fidelity = 0.0
-                if delta is not None:
-                    old_lin = linear.error(gtsam.VectorValues.Zero(delta))
-                    new_lin = linear.error(delta)
-                    lin_change = old_lin - new_lin
-                    if lin_change >= 0.0:
-                        new_values = values.retract(delta)
-                        new_error = graph.error(new_values)
-                        success, stop_search, fidelity = trial_verdict(p, error, new_error, lin_change, old_lin)
-                if success:
-                    values, error = new_values, new_error
-                    lam, factor = next_lambda(p, lam, factor, True, fidelity)
-                    iterations += 1
-                    inner += 1
-                    break
-                if stop_search:
-                    break
-                lam, factor = next_lambda(p, lam, factor, False, fidelity)
-                inner += 1
-                if lam >= p.lambda_upper_bound:
-                    reason = "lambda reached lambda_upper_bound"
-                    break
-            new_values = None
+                if delta is None:
+                    return None
+                old_lin = linear.error(gtsam.VectorValues.Zero(delta))
+
+                def evaluate():
+                    step["values"] = values.retract(delta)
+                    return graph.error(step["values"])
+                return old_lin - linear.error(delta), old_lin, evaluate
+
+            accepted, error, lam, factor, tries, why = search_lambda(p, lam, factor, error, attempt)
+            inner += tries
+            if accepted:
+                values = step["values"]
+                iterations += 1
+            reason = why or reason
+            step.clear()
         result.errors.append(error)
         if callback is not None:
             callback(iterations, current, error)
