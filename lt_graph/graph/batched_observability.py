@@ -127,6 +127,31 @@ def _normal_residual_readings(kind, is_state, target, local, c, present, whiten,
 
 
 @njit(cache=True)
+def _reduced_motion_block(c, x0, xk, xn, is_ct, rows_k, rows_next, steps, pos, vel, acc, w, jac, jk, red):
+    """Interval ``k -> k+1`` of class ``c`` at state ``x0``: its whitened Jacobian on ``x_k`` into ``jk`` and its
+    reduced rows ``red = -(J_k X_k + J_{k+1} X_{k+1})`` (``xk``, ``xn`` the two epochs' nuisance solves)."""
+    dim = x0.shape[0]
+    nb = xk.shape[1]
+    wn = rows_next[c]
+    if is_ct[c]:
+        ct_jacobian_into(x0, steps[c], pos, vel, acc, w, jac)
+        for i in range(dim):
+            for j in range(dim):
+                t = 0.0
+                for l in range(dim):
+                    t -= wn[i, l] * jac[l, j]
+                jk[i, j] = t
+    else:
+        jk[:, :] = rows_k[c]
+    for i in range(dim):
+        for b in range(nb):
+            t = 0.0
+            for l in range(dim):
+                t += jk[i, l] * xk[l, b] + wn[i, l] * xn[l, b]
+            red[i, b] = -t
+
+
+@njit(cache=True)
 def _normal_residual_motion(states, klass, is_ct, rows_k, rows_next, steps, pos, vel, acc, w, X, acc_out):
     """The motion rows' share of :func:`_normal_residual_readings` (they have no border columns)."""
     dim = states.shape[1]
@@ -136,24 +161,9 @@ def _normal_residual_motion(states, klass, is_ct, rows_k, rows_next, steps, pos,
     red = np.empty((dim, nb))
     for k in range(klass.shape[0]):
         c = klass[k]
+        _reduced_motion_block(c, states[k], X[k], X[k + 1], is_ct, rows_k, rows_next, steps, pos, vel, acc, w, jac,
+                              jk, red)
         wn = rows_next[c]
-        if is_ct[c]:
-            ct_jacobian_into(states[k], steps[c], pos, vel, acc, w, jac)
-            for i in range(dim):
-                for j in range(dim):
-                    t = 0.0
-                    for l in range(dim):
-                        t -= wn[i, l] * jac[l, j]
-                    jk[i, j] = t
-        else:
-            jk[:, :] = rows_k[c]
-        xk, xn = X[k], X[k + 1]
-        for i in range(dim):
-            for b in range(nb):
-                t = 0.0
-                for l in range(dim):
-                    t += jk[i, l] * xk[l, b] + wn[i, l] * xn[l, b]
-                red[i, b] = -t
         for l in range(dim):
             for b in range(nb):
                 t0 = 0.0
@@ -172,27 +182,12 @@ def _reduced_motion_rows(states, klass, is_ct, rows_k, rows_next, steps, pos, ve
     nb = X.shape[2]
     jac = np.empty((dim, dim))
     jk = np.empty((dim, dim))
+    red = np.empty((dim, nb))
     for k in range(start, stop):
-        c = klass[k]
-        wn = rows_next[c]
-        if is_ct[c]:
-            ct_jacobian_into(states[k], steps[c], pos, vel, acc, w, jac)
-            for i in range(dim):
-                for j in range(dim):
-                    t = 0.0
-                    for l in range(dim):
-                        t -= wn[i, l] * jac[l, j]
-                    jk[i, j] = t
-        else:
-            jk[:, :] = rows_k[c]
-        xk, xn = X[k], X[k + 1]
+        _reduced_motion_block(klass[k], states[k], X[k], X[k + 1], is_ct, rows_k, rows_next, steps, pos, vel, acc, w,
+                              jac, jk, red)
         base = dim * (k - start)
-        for i in range(dim):
-            for b in range(nb):
-                t = 0.0
-                for l in range(dim):
-                    t += jk[i, l] * xk[l, b] + wn[i, l] * xn[l, b]
-                out[base + i, b] = -t
+        out[base:base + dim, :] = red
 
 
 class _RunningQR:
