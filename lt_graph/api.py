@@ -59,15 +59,18 @@ class ObservabilityResult:
     direction_notes: tuple[str | None, ...] = ()
     notes: tuple[str, ...] = ()
     analysis: Observability | None = field(default=None, repr=False)  # the graph layer's analysis behind it
+    #: why the set-up has the null space it has, in Zhuang's terms (range-only set-ups:
+    #: :func:`lt_graph.graph.range_geometry.range_findings`), and the discrete choices made
+    findings: tuple[str, ...] = ()
 
     @classmethod
-    def of(cls, analysis: Observability | None) -> "ObservabilityResult":
+    def of(cls, analysis: Observability | None, findings: tuple[str, ...] = ()) -> "ObservabilityResult":
         if analysis is None:
-            return cls(0, 0, float("inf"), np.zeros(0), (), ())
+            return cls(0, 0, float("inf"), np.zeros(0), (), (), findings=tuple(findings))
         notes = tuple(analysis.direction_notes) + (None,) * (len(analysis.directions) - len(analysis.direction_notes))
         return cls(analysis.rank, analysis.n_parameters, analysis.condition_number,
                    np.asarray(analysis.singular_values, float), tuple(analysis.names), tuple(analysis.directions),
-                   notes, tuple(analysis.notes), analysis)
+                   notes, tuple(analysis.notes), analysis, tuple(findings))
 
     def describe(self) -> list[str]:
         """Each undetermined direction in words (its gauge's name where it is one), then the notes."""
@@ -76,11 +79,15 @@ class ObservabilityResult:
         return [note or describe(d) for d, note in zip(self.null_space, self.direction_notes)] + list(self.notes)
 
     def to_json(self) -> dict:
-        """``observability.json`` (formats: ``lt-graph observability v1``)."""
+        """``observability.json`` (formats: ``lt-graph observability v1``; ``findings`` when there are any)."""
         if self.analysis is not None:
-            return self.analysis.to_json()
-        return {"format": "lt-graph observability v1", "n_parameters": 0, "rank": 0, "condition_number": None,
-                "singular_values": [], "unobservable": []}
+            out = self.analysis.to_json()
+        else:
+            out = {"format": "lt-graph observability v1", "n_parameters": 0, "rank": 0, "condition_number": None,
+                   "singular_values": [], "unobservable": []}
+        if self.findings:
+            out["findings"] = list(self.findings)
+        return out
 
     def write(self, out_dir: str | os.PathLike) -> Path:
         path = Path(out_dir) / "observability.json"
@@ -161,6 +168,16 @@ class Result:
                             f"({self.options.procedure}, {self.options.measurements}).")
             log_notes_section(report, self.log, source)
             calibration_sections(report, self.details, self.log, source, curve)
+            from .graph.range_geometry import range_only_trackers
+
+            if len(range_only_trackers(self.log, self.scene)) >= 3 and self.details.points:
+                from .report.range_only import range_only_section
+
+                try:
+                    range_only_section(report, self.details, self.log, source)
+                except ValueError as err:  # a point the data and priors leave undetermined: no covariance
+                    report.section(f"{source}: range-only uncertainty").text(
+                        f"The points' covariances are not shown: {err}.")
         else:
             from .report.smoothing import smoother_sections
 
@@ -314,6 +331,7 @@ def calibrate(log: Log, scene: Scene, *, procedure: str = "one-shot", measuremen
     sigmas; the Student-t and the time-stamp term are the kinematic smoother's).
     """
     from .graph.calibration import CalibrationOptions, calibrate as calibrate_graph
+    from .graph.range_geometry import range_findings
     from .graph.smoother import SmootherOptions
 
     _require_static(log)
@@ -325,13 +343,16 @@ def calibrate(log: Log, scene: Scene, *, procedure: str = "one-shot", measuremen
     if model is not None:
         log = model.with_reading_sigmas(log, scene)
     result = calibrate_graph(log, scene, options)
+    findings = range_findings(log, scene)
+    result.warnings = list(result.warnings) + [f for f in findings if f not in result.warnings]
     parameters = result.parameters
     if estimate is not None:
         parameters = ParameterSet(tuple(parameters.parameters) + tuple(estimate.parameters), parameters.rms_whitened,
                                   parameters.residual_count, {**parameters.extra, "noise": estimate.to_json()})
         result.parameters = parameters
     return Result(None, parameters, tuple(result.warnings) + tuple(estimate.notes if estimate else ()),
-                  ObservabilityResult.of(result.observability), result, log, scene, kind="calibrate", options=options,
+                  ObservabilityResult.of(result.observability, findings), result, log, scene, kind="calibrate",
+                  options=options,
                   noise_estimate=estimate)
 
 
@@ -358,6 +379,7 @@ def observability(log: Log, scene: Scene, *, measurements: str = "angles-and-dis
     from .graph.build import build
     from .graph.calibration import target_points
     from .graph.model_observability import observability_of
+    from .graph.range_geometry import range_findings
     from .graph.stack import with_large_stack
 
     _require_static(log)
@@ -367,4 +389,4 @@ def observability(log: Log, scene: Scene, *, measurements: str = "angles-and-dis
         model = build(log, scene, initial_points=target_points(log, scene), angles=measurements != "distance")
         return observability_of(model, model.initial, scene)
 
-    return ObservabilityResult.of(with_large_stack(analyse))
+    return ObservabilityResult.of(with_large_stack(analyse), range_findings(log, scene))

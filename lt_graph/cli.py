@@ -16,19 +16,27 @@ from . import __version__  # (the package itself: no API import)
 from .errors import InputError
 
 
+def _multilateration_options(args) -> dict:
+    """``--trackers``, ``--ranges``, ``--planes``: options of the multilateration scenario only."""
+    given = {key: getattr(args, key) for key in ("trackers", "ranges", "planes") if getattr(args, key) is not None}
+    if given and args.scenario != "multilateration":
+        raise InputError("--" + next(iter(given)), "applies to the multilateration scenario only")
+    return given
+
+
 def _simulate(args) -> None:
     from .sim import simulate, write_simulation
 
-    options = {}
+    options = _multilateration_options(args)
     if args.duration is not None:
-        if args.scenario == "multibeam":
+        if args.scenario not in ("cube", "twotrackers"):
             raise InputError("--duration", "applies to the kinematic scenarios (cube, twotrackers)")
         from .sim.cube import cube_trajectory
 
         options["duration_scale"] = min(1.0, args.duration / cube_trajectory().duration)
     if args.points_per_plane is not None:
-        if args.scenario != "multibeam":
-            raise InputError("--points-per-plane", "applies to the multibeam scenario only")
+        if args.scenario not in ("multibeam", "multilateration"):
+            raise InputError("--points-per-plane", "applies to the multibeam and multilateration scenarios only")
         options["points_per_plane"] = args.points_per_plane
     simulation = simulate(args.scenario, seed=args.seed, **options)
     faults = None
@@ -237,6 +245,8 @@ def _observability(args) -> None:
     result = api.observability(log, scene, measurements=args.measurements)
     for text in result.describe():
         print(f"lt-graph: warning: not determined by the data: {text}", file=sys.stderr)
+    for text in result.findings:
+        print(f"lt-graph: note: {text}", file=sys.stderr)
     print(result.write(args.out))
 
 
@@ -259,10 +269,19 @@ def _replay(args) -> None:
         print("lt-graph: interrupted: path.csv holds the epochs emitted so far", file=sys.stderr)
 
 
+def _multilateration_arguments(p) -> None:
+    p.add_argument("--trackers", type=int, choices=(3, 4), help="multilateration: range-only trackers (default 3)")
+    p.add_argument("--ranges", choices=("relative", "absolute"),
+                   help="multilateration: interferometer counts with unknown offsets, or absolute distances "
+                   "(default relative)")
+    p.add_argument("--planes", choices=("known", "free", "none"),
+                   help="multilateration: planes known and held, estimated, or no plane (default known)")
+
+
 def _montecarlo(args) -> None:
     from .montecarlo import run_and_write
 
-    options = {}
+    options = _multilateration_options(args)
     if args.duration is not None:
         options["duration_scale"] = args.duration
     if args.rate_scale is not None:
@@ -345,12 +364,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = commands.add_parser("simulate", help="write log.csv, scene.toml, truth.csv for a built-in scenario",
                             description="Simulate a built-in scenario: cube (Ulrich section IV: one tracker at "
-                            "1 kHz following a reflector on a cube) or multibeam (Zhuang et al. section 4.1: three "
-                            "trackers, three planes). Writes log.csv, scene.toml, truth.csv, truth_parameters.json.")
+                            "1 kHz following a reflector on a cube), multibeam (Zhuang et al. section 4.1: three "
+                            "trackers, three planes), twotrackers (the cube read by a second tracker of unknown pose) "
+                            "or multilateration (range-only trackers on points of three planes). Writes log.csv, "
+                            "scene.toml, truth.csv, truth_parameters.json.")
     p.add_argument("scenario", choices=SCENARIOS)
     p.add_argument("--out", required=True, help="output folder (created if missing)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--points-per-plane", type=_positive_int, help="multibeam: points per plane (default 30)")
+    p.add_argument("--points-per-plane", type=_positive_int,
+                   help="multibeam: points per plane (default 30); multilateration (default 8)")
+    _multilateration_arguments(p)
     p.add_argument("--duration", type=_positive_float, help="cube, twotrackers: seconds of the path (default: all of it)")
     p.add_argument("--beam-breaks", type=_positive_int, metavar="N",
                    help="interrupt the beam N times for 0.05 to 2 s (log-uniform) while the target moves on; "
@@ -513,7 +536,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, metavar="FRACTION", help="cube, twotrackers: fraction of the path")
     p.add_argument("--rate-scale", type=float, metavar="FRACTION",
                    help="cube, twotrackers: the trackers' rates as a fraction of the scenario's (e.g. 0.25: 250 Hz)")
-    p.add_argument("--points-per-plane", type=_positive_int, help="multibeam: points per plane")
+    p.add_argument("--points-per-plane", type=_positive_int, help="multibeam, multilateration: points per plane")
+    _multilateration_arguments(p)
     p.set_defaults(run=_montecarlo)
 
     p = commands.add_parser("check", help="validate a log against its scene and summarise them",

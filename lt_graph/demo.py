@@ -456,6 +456,10 @@ def run_demo(out: str | os.PathLike, datasets: str | os.PathLike = DATASETS) -> 
     from .report.zhuang import zhuang_demo_section
 
     numbers["zhuang"] = zhuang_demo_section(report)
+    stage("multilateration: range-only trackers on three planes (simulated), self-calibration")
+    from .report.range_only import range_only_demo_section
+
+    numbers["range_only"] = range_only_demo_section(report)
     numbers["montecarlo"] = montecarlo_section(report)
     path = out / "report.html"
     stage(f"writing {path}")

@@ -20,10 +20,20 @@ from ..models.readings import TrackerPose, absolute_range, instrument_of, local_
 from ..models.trilateration import centres_plane, multilaterate, sphere_residuals
 from ..types import Log, Scene, TrackerSpec
 
-__all__ = ["initial_points", "complete_points", "range_points", "INCONSISTENT_SIGMAS", "DECISIVE_SIGMAS"]
+__all__ = ["initial_points", "complete_points", "range_points", "INCONSISTENT_SIGMAS", "DECISIVE_SIGMAS",
+           "COLLINEAR_EXTENT", "ROOT_RULES"]
 
 INCONSISTENT_SIGMAS = 5.0  # range_points: spheres missing each other by more than this many sigmas do not meet
 DECISIVE_SIGMAS = 3.0  # range_points: a plane picks a root when the two roots' distances from it differ by this many
+COLLINEAR_EXTENT = 1e-3  # range_points: trackers off their best line by less than this share of their spread are on it
+#: why range_points took a point's root (the rules of its docstring), in words
+ROOT_RULES = {
+    "plane": "the root nearer the point's plane (rule 1): the data decide",
+    "side": "the root on the side of the trackers' plane where the other points lie (rule 2): the ranges alone "
+            "fit its mirror image as well",
+    "up": "the root with the larger world z, above the trackers (rule 3, a guess: no plane, angle or other point "
+          "tells the side, and the ranges fit its mirror image as well)",
+}
 
 
 def initial_points(log: Log, scene: Scene, *, strict: bool = True) -> dict[int, np.ndarray]:
@@ -67,10 +77,12 @@ def _range_sigma(tracker: TrackerSpec) -> float:
 
 
 def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = None, *,
-                 strict: bool = True) -> dict[int, np.ndarray]:
+                 strict: bool = True, reasons: dict[int, str] | None = None) -> dict[int, np.ndarray]:
     """Initial values of the static points not in ``placed`` from their ranges alone (multilateration).
 
-    ``strict=False``: the points that cannot be placed (yet) are left out instead of raising.
+    ``strict=False``: the points that cannot be placed (yet) are left out instead of raising.  ``reasons``:
+    a dict filled with the rule that chose each point's root (:data:`ROOT_RULES` key), for the points with
+    two roots.
 
     For range-only trackers (interferometers: no angles, Zhuang section 3.2) a point's readings are
     distances to the trackers' origins (the sphere centres; poses as the scene states them).  A relative
@@ -96,7 +108,8 @@ def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = 
     Points with a reading of a model whose range needs the angles (the gimbal mirror: the joint angles place
     the beam on the mirror, eq. 21) are left out: ``build`` refuses such rows without angles.  Raises :class:`InputError` naming the point and a log line when a point cannot be placed:
     no complete reading and the ranges of fewer than three trackers; trackers that range it on one line
-    (Zhuang Theorem 1); or spheres that miss each other by more than :data:`INCONSISTENT_SIGMAS` times
+    (Zhuang Theorem 1; or nearly: off their best line by less than :data:`COLLINEAR_EXTENT` of their spread,
+    where eq. 4's height is lost in the poses' errors); or spheres that miss each other by more than :data:`INCONSISTENT_SIGMAS` times
     the sigmas the scene states (:func:`_range_sigma`), i.e. ranges inconsistent with the trackers' poses.
     """
     placed = {} if placed is None else placed
@@ -156,16 +169,23 @@ def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = 
         centres = centres_all[ks]
         lengths = sums[np.ix_(group, ks)] / counts[np.ix_(group, ks)]
         try:
-            mean, normal, _ = centres_plane(centres)
+            mean, normal, extent = centres_plane(centres)
+            if _off_line(centres) <= COLLINEAR_EXTENT * extent[0]:
+                raise ValueError("collinear: the circle's turn is not determined")
             first, second = multilaterate(centres, lengths)
         except ValueError:
             if not strict:
                 continue
             raise InputError(log.source or "log", f"point '{log.point_ids[j0]}' cannot be placed: the trackers that "
-                             f"range it ({names(ks)}) stand on one line, so their spheres meet in a circle, not a "
-                             "point (Zhuang Theorem 1)", line_of(j0)) from None
+                             f"range it ({names(ks)}) stand on one line (off it by less than "
+                             f"{COLLINEAR_EXTENT:.1%} of their spread), so their spheres meet in a circle, not a "
+                             "point: every point can turn "
+                             "about that line without changing a range (Zhuang Theorem 1); add a tracker off the "
+                             "line", line_of(j0)) from None
         sigma = float(np.sqrt(np.sum(sigma_all[ks] ** 2)))
-        chosen = _choose_roots(log, scene, group, first, second, mean, normal, sigma, placed_points)
+        chosen, rule = _choose_roots(log, scene, group, first, second, mean, normal, sigma, placed_points)
+        if reasons is not None:
+            reasons.update({int(j): r for j, r in zip(group, rule) if r})
         misfit = np.abs(sphere_residuals(chosen, centres, lengths))  # the nearest point to spheres that miss
         bad = np.flatnonzero(misfit.max(axis=1) > INCONSISTENT_SIGMAS * sigma + 1e-9)
         keep = np.ones(len(group), bool)
@@ -185,10 +205,20 @@ def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = 
     return out
 
 
+def _off_line(centres: np.ndarray) -> float:
+    """The centres' largest distance from their best-fit line (m)."""
+    centred = centres - centres.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred)
+    across = centred - np.outer(centred @ vt[0], vt[0])
+    return float(np.linalg.norm(across, axis=1).max())
+
+
 def _choose_roots(log: Log, scene: Scene, group: np.ndarray, first: np.ndarray, second: np.ndarray,
-                  mean: np.ndarray, normal: np.ndarray, sigma: float, placed: np.ndarray) -> np.ndarray:
+                  mean: np.ndarray, normal: np.ndarray, sigma: float, placed: np.ndarray
+                  ) -> tuple[np.ndarray, list[str | None]]:
     """One of each point's two mirror roots, by the rules of :func:`range_points` (1: its plane, 2: the side of
-    the points already placed, 3: the larger world z)."""
+    the points already placed, 3: the larger world z), and the rule that chose it (a :data:`ROOT_RULES` key;
+    None where the two roots are one)."""
     side = lambda p: np.sign((p - mean) @ normal)  # noqa: E731 - +1 / -1: the side of the trackers' plane
     distinct = np.linalg.norm(first - second, axis=1) > 0
     decided = np.zeros(len(group), bool)
@@ -213,6 +243,7 @@ def _choose_roots(log: Log, scene: Scene, group: np.ndarray, first: np.ndarray, 
         index = np.flatnonzero(with_plane)[decisive]
         decided[index], take_first[index] = True, (d1 < d2)[decisive]
     open_ = distinct & ~decided
+    rule = None
     if open_.any():
         known = np.concatenate([side(np.where(take_first[decided, None], first[decided], second[decided])),
                                 side(placed)])
@@ -221,4 +252,6 @@ def _choose_roots(log: Log, scene: Scene, group: np.ndarray, first: np.ndarray, 
             take_first[open_] = side(first[open_]) == np.sign(vote)
         else:
             take_first[open_] = first[open_, 2] >= second[open_, 2]
-    return np.where(take_first[:, None], first, second)
+        rule = "side" if vote != 0 else "up"
+    rules = [None if not distinct[i] else "plane" if decided[i] else rule for i in range(len(group))]
+    return np.where(take_first[:, None], first, second), rules

@@ -17,7 +17,7 @@ Methods per scenario (:func:`methods_of`):
   pose the scene fixes (the reference), as the smoother's front end does.  The first
   ``settle_s`` (0.5 s) of a filtered path are left out (the filters start from one
   reading with the velocity unknown), as in :func:`lt_graph.imm.compare`.
-* ``multibeam`` (static): self-calibration (``calibrate:one-shot``, optionally
+* ``multibeam``, ``multilateration`` (static): self-calibration (``calibrate:one-shot``, optionally
   ``calibrate:two-stage``, :func:`lt_graph.graph.calibration.calibrate`).
 
 Parameter errors are ``estimate - truth`` per named component (``T2.position_m[1]``,
@@ -44,7 +44,7 @@ __all__ = ["CampaignOptions", "PathRun", "ParameterRun", "MethodRun", "RunResult
            "FILTERS", "PROCEDURES"]
 
 KINEMATIC = ("cube", "twotrackers")
-STATIC = ("multibeam",)
+STATIC = ("multibeam", "multilateration")
 FILTERS = ("imm", "rmimm", "kf", "approx")
 PROCEDURES = ("one-shot", "two-stage")
 
@@ -70,6 +70,9 @@ class CampaignOptions:
     duration_scale: float | None = None
     rate_scale: float = 1.0
     points_per_plane: int | None = None
+    trackers: int | None = None  # multilateration: 3 or 4 range-only trackers
+    ranges: str | None = None  # multilateration: "relative" | "absolute"
+    planes: str | None = None  # multilateration: "known" | "free" | "none"
     filters: tuple[str, ...] = FILTERS
     smoother: bool = True
     strategy: str = "viterbi"
@@ -79,7 +82,10 @@ class CampaignOptions:
     def simulation_options(self, scenario: str) -> dict:
         if scenario in KINEMATIC:
             return {"duration_scale": self.duration_scale, "rate_scale": self.rate_scale}
-        return {} if self.points_per_plane is None else {"points_per_plane": self.points_per_plane}
+        options = {} if self.points_per_plane is None else {"points_per_plane": self.points_per_plane}
+        if scenario == "multilateration":
+            options.update({k: v for k in ("trackers", "ranges", "planes") if (v := getattr(self, k)) is not None})
+        return options
 
     def to_json(self) -> dict:
         return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in fields(self)}
@@ -104,7 +110,7 @@ def campaign_options(scenario: str, options: dict | CampaignOptions | None = Non
         result = CampaignOptions(**options)
     if scenario in KINEMATIC:
         if result.points_per_plane is not None:
-            raise ValueError("points_per_plane applies to the multibeam scenario only")
+            raise ValueError("points_per_plane applies to the static scenarios only (multibeam, multilateration)")
         scale = DEFAULT_DURATION_SCALE if result.duration_scale is None else float(result.duration_scale)
         if not 0.0 < scale <= 1.0:
             raise ValueError(f"duration_scale must be in (0, 1], got {scale}")
@@ -131,6 +137,19 @@ def campaign_options(scenario: str, options: dict | CampaignOptions | None = Non
         if bad or not result.procedures:
             raise ValueError(f"procedures must be some of {', '.join(PROCEDURES)}")
         result = replace(result, filters=(), smoother=False)
+    if scenario != "multilateration":
+        given = [k for k in ("trackers", "ranges", "planes") if getattr(result, k) is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)} apply to the multilateration scenario only")
+    else:
+        from ..sim.multilateration import PLANE_CHOICES, RANGE_CHOICES
+
+        if result.trackers is not None and result.trackers not in (3, 4):
+            raise ValueError("trackers must be 3 or 4")
+        if result.ranges is not None and result.ranges not in RANGE_CHOICES:
+            raise ValueError(f"ranges must be one of {', '.join(RANGE_CHOICES)}")
+        if result.planes is not None and result.planes not in PLANE_CHOICES:
+            raise ValueError(f"planes must be one of {', '.join(PLANE_CHOICES)}")
     if result.settle_s < 0:
         raise ValueError("settle_s must not be negative")
     return result

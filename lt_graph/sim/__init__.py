@@ -5,7 +5,9 @@
 * ``multibeam`` — Zhuang et al. section 4.1: three trackers, three planes
   (:mod:`lt_graph.sim.multibeam`);
 * ``twotrackers`` — the cube run read by a second tracker of unknown pose and
-  latency, asynchronously (:mod:`lt_graph.sim.twotrackers`).
+  latency, asynchronously (:mod:`lt_graph.sim.twotrackers`);
+* ``multilateration`` — range-only trackers (laser tracers, interferometers) on
+  points of three planes: Zhuang's distance-only case (:mod:`lt_graph.sim.multilateration`).
 """
 
 from __future__ import annotations
@@ -49,10 +51,11 @@ def write_simulation(out: str | os.PathLike, simulation: Simulation) -> list[Pat
 
 def simulate(name: str, seed: int = 0, **options) -> Simulation:
     """Run a built-in scenario by name."""
-    from . import cube, multibeam, twotrackers
+    from . import cube, multibeam, multilateration, twotrackers
 
-    scenarios = {"cube": cube.simulate, "multibeam": multibeam.simulate, "twotrackers": twotrackers.simulate}
+    scenarios = {"cube": cube.simulate, "multibeam": multibeam.simulate, "twotrackers": twotrackers.simulate,
+                 "multilateration": multilateration.simulate}
     return scenarios[name](seed=seed, **options)
 
 
-SCENARIOS = ("cube", "multibeam", "twotrackers")
+SCENARIOS = ("cube", "multibeam", "twotrackers", "multilateration")
