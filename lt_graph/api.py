@@ -344,7 +344,11 @@ def calibrate(log: Log, scene: Scene, *, procedure: str = "one-shot", measuremen
         log = model.with_reading_sigmas(log, scene)
     result = calibrate_graph(log, scene, options)
     findings = range_findings(log, scene)
-    result.warnings = list(result.warnings) + [f for f in findings if f not in result.warnings]
+    if findings:  # why the set-up has its null space (range-only set-ups): with the warnings, in parameters.json too
+        result.warnings = list(result.warnings) + [f for f in findings if f not in result.warnings]
+        p = result.parameters
+        result.parameters = ParameterSet(p.parameters, p.rms_whitened, p.residual_count,
+                                         {**p.extra, "warnings": list(p.extra.get("warnings", ())) + list(findings)})
     parameters = result.parameters
     if estimate is not None:
         parameters = ParameterSet(tuple(parameters.parameters) + tuple(estimate.parameters), parameters.rms_whitened,
