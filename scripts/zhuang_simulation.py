@@ -5,8 +5,12 @@ For every seed s and number n of points per plane: calibrate on ``simulate multi
 ``--planes free``) by each method, then compute an independent verification set's targets
 (seed 1000 + s) from their readings alone with the calibrated values held fixed, and report
 max / mean / min of |computed - true|, the condition number, the time and the parameter errors
-(see :mod:`lt_graph.report.zhuang`).  Writes ``report.html`` and ``zhuang.json`` into ``--out``;
-prints the table; progress on stderr.
+(see :mod:`lt_graph.report.zhuang`).  The methods: the ideal distance-only model (fixed sphere
+centres, distances only: the paper's fig. 7), two-stage distance-only with the mirror model,
+two-stage and one-shot angles and distance (fig. 8).  Writes ``report.html``, ``zhuang.json``
+(every record) and ``summary.json`` (:func:`lt_graph.report.zhuang.summary_json`: the mean errors
+per number of points of the ideal, one-shot and two-stage angle-and-distance calibrations, and
+the condition numbers per method) into ``--out``; prints the table; progress on stderr.
 
     .venv/bin/python scripts/zhuang_simulation.py --seeds 0 1 2 --points 4 6 8 12 16 20 25 30 --out out/zhuang
 """
@@ -21,7 +25,7 @@ from pathlib import Path
 
 from lt_graph.io.atomic import write_text
 from lt_graph.report.html import Report
-from lt_graph.report.zhuang import METHODS, StudyConfig, format_table, run_study, zhuang_section
+from lt_graph.report.zhuang import METHODS, StudyConfig, format_table, run_study, summary_json, zhuang_section
 
 
 def main(argv=None) -> int:
@@ -35,7 +39,8 @@ def main(argv=None) -> int:
     parser.add_argument("--verification-points", type=int, default=defaults.verification_points_per_plane,
                         help="verification points per plane")
     parser.add_argument("--planes", choices=("known", "free"), default=defaults.planes)
-    parser.add_argument("--out", type=Path, default=None, help="folder for report.html and zhuang.json")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="folder for report.html, zhuang.json and summary.json")
     args = parser.parse_args(argv)
     config = StudyConfig(points_per_plane=tuple(args.points), seeds=tuple(args.seeds), methods=tuple(args.methods),
                          verification_points_per_plane=args.verification_points, planes=args.planes)
@@ -49,7 +54,9 @@ def main(argv=None) -> int:
         zhuang_section(report, result)
         report.write(args.out / "report.html")
         write_text(args.out / "zhuang.json", json.dumps(result.to_json(), indent=1, allow_nan=True) + "\n")
-        print(f"wrote {args.out / 'report.html'} and {args.out / 'zhuang.json'}", file=sys.stderr)
+        write_text(args.out / "summary.json", json.dumps(summary_json(result), indent=1, allow_nan=True) + "\n")
+        print(f"wrote {args.out / 'report.html'}, {args.out / 'zhuang.json'} and {args.out / 'summary.json'}",
+              file=sys.stderr)
     print(f"wall time {time.perf_counter() - start:.1f} s", file=sys.stderr)
     return 0
 

@@ -129,8 +129,14 @@ def _say(options: CalibrationOptions, message: str) -> None:
         _stage(message)
 
 
-def calibrate(log: Log, scene: Scene, options: CalibrationOptions | None = None) -> CalibrationResult:
-    """Calibrate the scene's unknowns from a static log (on a large-stack thread, as the smoother)."""
+def calibrate(log: Log, scene: Scene, options: CalibrationOptions | None = None, *,
+              initial_points: dict[int, np.ndarray] | None = None) -> CalibrationResult:
+    """Calibrate the scene's unknowns from a static log (on a large-stack thread, as the smoother).
+
+    ``initial_points`` (log point index -> world position): the points' starting values instead of
+    :func:`target_points` (points not in it are placed by :func:`target_points`); one-shot only (the
+    two-stage procedure's stage 1 works in each tracker's frame).
+    """
     options = options or CalibrationOptions()
     if options.procedure not in PROCEDURES:
         raise ValueError(f"procedure must be one of {PROCEDURES}")
@@ -140,6 +146,10 @@ def calibrate(log: Log, scene: Scene, options: CalibrationOptions | None = None)
         raise ValueError(f"engine must be one of {ENGINES}")
     if log.kinematic.any():
         raise ValueError("calibration takes static readings only (every row names a point)")
+    if initial_points is not None:
+        if options.procedure != "one-shot":
+            raise ValueError("initial_points is taken by the one-shot procedure only")
+        return with_large_stack(lambda: _one_shot(log, scene, options, initial_points))
     run = _one_shot if options.procedure == "one-shot" else _two_stage
     return with_large_stack(lambda: run(log, scene, options))
 
@@ -211,14 +221,21 @@ def _solver_params(options: CalibrationOptions) -> SolverParams:
                         lambda_upper_bound=1e12)  # um-level noise: scale-free damping
 
 
-def _solve_graph(name: str, log: Log, scene: Scene, options: CalibrationOptions, angles: bool
-                 ) -> tuple[Solved, Stage]:
+def _solve_graph(name: str, log: Log, scene: Scene, options: CalibrationOptions, angles: bool,
+                 initial_points: dict[int, np.ndarray] | None = None) -> tuple[Solved, Stage]:
     """Solve; then ``noise_passes`` times again from the solution with the gimbal-mirror readings' noise
     ``J S J^T`` at its mirror parameters and offsets (``build(noise_values=)``): made at the scene's guesses
     (10 mrad off in the beam direction), it turns the 70 um angle axis of the noise into the 0.6 um
     range direction, which misweighs the readings and understates the covariance."""
     start = time.perf_counter()
-    points = target_points(log, scene)
+    if initial_points is None:
+        points = target_points(log, scene)
+    else:
+        points = {int(j): np.asarray(p, float) for j, p in initial_points.items()}
+        missing = set(np.unique(log.point[log.point >= 0]).tolist()) - set(points)
+        if missing:
+            placed = target_points(log, scene)
+            points.update({j: placed[j] for j in missing})
     solve = _solve_batched if _engine(log, scene, options) == "batched" else _solve_gtsam
     solved, iterations = solve(name, log, scene, options, angles, points)
     return solved, Stage(name, time.perf_counter() - start, iterations, solved.error)
@@ -293,9 +310,10 @@ def _finish(log: Log, scene: Scene, solved: Solved, stages: list[Stage], options
                              warnings + more, calibrated_scene(scene, parameters))
 
 
-def _one_shot(log: Log, scene: Scene, options: CalibrationOptions) -> CalibrationResult:
+def _one_shot(log: Log, scene: Scene, options: CalibrationOptions,
+              initial_points: dict[int, np.ndarray] | None = None) -> CalibrationResult:
     angles = options.measurements != "distance"
-    solved, stage = _solve_graph("one-shot joint solve", log, scene, options, angles)
+    solved, stage = _solve_graph("one-shot joint solve", log, scene, options, angles, initial_points)
     return _finish(log, scene, solved, [stage], options, [])
 
 

@@ -20,16 +20,26 @@ What :func:`run_study` computes, for every seed ``s`` and number ``n`` of points
   ones directly.  ``free``: the planes estimated (the second strategy); the frame is then
   only weakly defined, and the verification targets are compared after the best rigid
   motion onto the true ones (:func:`lt_graph.graph.calibration.register_points`).
-* **calibrations** (:func:`lt_graph.graph.calibration.calibrate`): ``two-stage/distance``
-  (fig. 7: stage 1 per tracker from its angles and distances, stage 2 the translations and
-  beam-length offsets from the distances only, eq. 31-38), ``two-stage/angles-and-distance``
-  (fig. 8, stage 2 from every reading) and, beyond the paper, ``one-shot/angles-and-distance``
-  (every parameter in one graph).
+* **calibrations**: ``ideal/distance`` (fig. 7 as the paper defines it, :func:`ideal_calibrate`:
+  section 2.1's ideal system, "using only distance measurements ... can be accurate only when the
+  laser tracking system is ideal"; each tracker a sphere centre fixed at its origin, the nominal
+  mirror centre, the readings l = l_m + l_r of eq. 10 with the mirror term l_s dropped and no
+  angle; unknowns the translations 1t_2, 1t_3 and the beam-length offsets of eq. 31-38, one-shot;
+  no rotation: with c_k = 0 the rotations drop out of eq. 20-21, Theorem 2),
+  ``two-stage/distance`` (stage 1 per tracker from its angles and distances, stage 2 the
+  translations and beam-length offsets from the distances only, eq. 31-38, the angles still
+  placing the beam on the mirror with stage 1's mirror parameters: not the ideal model),
+  ``two-stage/angles-and-distance`` (fig. 8, the paper's procedure, stage 2 from every reading)
+  and, beyond the paper, ``one-shot/angles-and-distance`` (every parameter in one graph), by
+  :func:`lt_graph.graph.calibration.calibrate`.
 * **verification set**: ``simulate(seed=verification_seed_offset + s,
   points_per_plane=verification_points_per_plane)`` (1000 + s, 10 by default), independent of
   the calibration set.  Its
   targets are computed from their readings alone, every calibrated value held fixed and no
-  plane constraint: a distance-only calibration by the trilateration of eq. (2)-(5) with the
+  plane constraint: the ideal calibration by eq. (2)-(5) from its fixed centres and l_m + l_r
+  (:func:`ideal_targets`; the root, which the paper leaves to "the configuration", nearer the
+  targets placed by the angles with the uncalibrated guesses), a distance-only calibration with
+  the mirror model by the trilateration of eq. (2)-(5) with the
   calibrated poses, beam-length offsets and mirror parameters
   (:func:`lt_graph.models.trilateration.multibeam_targets`; the angles only place the beam
   on the mirror and pick the root of eq. 4), an angle-and-distance calibration by the
@@ -40,11 +50,15 @@ What :func:`run_study` computes, for every seed ``s`` and number ``n`` of points
   of the final graph with the points eliminated; for the two-stage procedure that is
   stage 2's), its time and the calibrated parameters' errors.
 * **floor**: the same verification computations with the *true* parameters: what the reading
-  noise alone leaves.
+  noise alone leaves (for the ideal trilateration: the true positions and beam-length offsets
+  with the mirror terms dropped, what ignoring the mirror offsets costs before any calibration).
+
+:func:`summary_json` is the script's ``summary.json``; docs/zhuang.md holds the measured study.
 
 :func:`zhuang_section` adds the figures, the table and the comparison with the paper to a
 :class:`~lt_graph.report.html.Report`; :data:`DEMO_CONFIG` is a reduced configuration for the
-demo (one seed, three sizes: the study's shape at a fraction of its cost).
+demo (one seed, three sizes: the study's shape at a fraction of its cost); :func:`ideal_figure` is the
+fig. 7 / fig. 8 comparison of the ideal distance-only calibration with the angle-and-distance ones.
 """
 
 from __future__ import annotations
@@ -58,6 +72,7 @@ import numpy as np
 
 from ..graph.build import build
 from ..graph.calibration import CalibrationOptions, calibrate, calibrated_scene, register_points
+from ..graph.initial_points import complete_points
 from ..graph.solver import SolverParams, optimize
 from ..io.log import Log
 from ..io.parameters import ParameterSet
@@ -66,18 +81,19 @@ from ..models import gimbal_mirror
 from ..models.frames import rotation_from_rpy
 from ..models.instruments import GimbalMirror
 from ..models.readings import TrackerPose, instrument_of
-from ..models.trilateration import multibeam_targets
-from ..sim import Simulation
-from ..sim import multibeam
+from ..models.trilateration import multibeam_targets, trilaterate
+from ..sim import Simulation, multibeam
 from ..sim.multibeam import simulate
 from .html import Report, plt
 
 __all__ = ["Method", "METHODS", "StudyConfig", "DEMO_CONFIG", "StudyResult", "run_study", "known_planes",
-           "fixed_scene", "trilaterated_targets", "least_squares_targets", "verification_targets",
+           "fixed_scene", "trilaterated_targets", "least_squares_targets", "verification_targets", "ideal_scene",
+           "ideal_log", "ideal_targets", "angle_targets", "ideal_calibrate", "summary_json", "ideal_figure",
            "parameter_errors", "summary_rows", "floor_rows", "table_rows", "comparison", "format_table",
            "error_figure", "condition_figure", "zhuang_section", "zhuang_demo_section"]
 
-VERIFICATIONS = ("trilateration", "least-squares")
+VERIFICATIONS = ("trilateration", "least-squares", "ideal-trilateration")
+GIMBAL_VERIFICATIONS = VERIFICATIONS[:2]  # need the gimbal-mirror model (a calibrated gimbal-mirror scene)
 PAPER_CONDITION = (1e3, 1e4)  # "the condition numbers for both calibrations are between 10^3 and 10^4"
 NEAR_PLANE_M = 0.05  # verification targets this close to the plane of the three trackers are counted apart
 ANGLE_SIGMA_RAD = multibeam.ANGLE_NOISE_RAD / math.sqrt(3)  # the simulated joint-angle noise, 1 sigma
@@ -89,10 +105,13 @@ class Method:
     label: str
     procedure: str  # CalibrationOptions.procedure
     measurements: str  # CalibrationOptions.measurements
-    verification: str  # how the verification targets are computed: "trilateration" | "least-squares"
+    verification: str  # how the verification targets are computed: one of VERIFICATIONS
+    model: str = "gimbal-mirror"  # "gimbal-mirror" (Zhuang section 2.2) | "ideal" (section 2.1: fixed centres)
 
 
 METHODS = {m.key: m for m in (
+    Method("ideal/distance", "distance only, ideal model (fig. 7)", "one-shot", "distance", "ideal-trilateration",
+           "ideal"),
     Method("two-stage/distance", "distance only (two-stage, fig. 7)", "two-stage", "distance", "trilateration"),
     Method("two-stage/angles-and-distance", "angles and distance (two-stage, fig. 8)", "two-stage",
            "angles-and-distance", "least-squares"),
@@ -193,11 +212,90 @@ def least_squares_targets(log: Log, scene: Scene, initial: np.ndarray | None = N
     return np.array([result.values.atPoint3(model.point_keys[j]) for j in range(len(start))])
 
 
-def verification_targets(log: Log, scene: Scene, computation: str) -> np.ndarray:
+# ------------------------------------------------------------------------------------------------ the ideal system
+def ideal_scene(scene: Scene) -> Scene:
+    """The ideal system of section 2.1: each tracker a range-only sphere centre at its frame's origin.
+
+    Every tracker becomes a ``spherical`` instrument with ``range = "relative"``: the distance from its
+    origin ``1t_k`` (the nominal mirror centre, where the gimbal-mirror beam meets the mirror when c_k,
+    a1 and e2 are zero) is ``l_k = l_m,k + l_r,k`` (eq. 10 with the mirror term l_s dropped).  Kept: the
+    positions and their priors, the beam-length offsets and their priors, the range noise, the planes.
+    Dropped: the mirror parameters, the angle sigmas and the rotations' priors: with c_k = 0 the rotation
+    ``1R_k`` multiplies a zero vector in eq. (20)-(21) and (31) and drops out (Theorem 2), so the ideal
+    calibration's unknowns are exactly Case 2's ``1t_2, 1t_3, dl_k`` (eq. 31-38) and no rotation is needed.
+    """
+    trackers = tuple(replace(t, model="spherical", range_kind="relative", rotation_sigma_rad=None,
+                             sigma_azimuth_rad=None, sigma_zenith_rad=None, alignment={}, alignment_sigma={})
+                     for t in scene.trackers)
+    return Scene(trackers, scene.planes, scene.motion)
+
+
+def ideal_log(log: Log) -> Log:
+    """The log with its angle cells empty: the ideal system's readings are the interferometer distances only."""
+    return replace(log, azimuth_rad=np.full(len(log), np.nan), zenith_rad=np.full(len(log), np.nan))
+
+
+def ideal_targets(log: Log, scene: Scene, hint: np.ndarray) -> np.ndarray:
+    """Eq. (2)-(5) from fixed centres: (n_points, 3), row j = point j, the root nearer ``hint`` (n_points, 3).
+
+    The centres are the trackers' positions ``1t_k``, the distances ``l_m + l_r`` (the ideal model of
+    :func:`ideal_scene`; ``scene`` may be a gimbal-mirror scene, of which only the positions and the
+    beam-length offsets are used).  The two roots are mirror images through the centres' plane; the paper
+    leaves the choice to "the configuration", here the root nearer ``hint`` (:func:`angle_targets` with the
+    scene's uncalibrated guesses: only the side of the plane is taken from it).
+    """
+    rows = _reading_rows(log)
+    trackers = [scene.tracker(tid) for tid in log.tracker_ids]
+    if len(trackers) != 3:
+        raise ValueError("the ideal trilateration needs exactly three trackers")
+    centres = np.array([t.position_m for t in trackers], float)
+    lengths = log.range_m[rows] + np.array([t.range_offset_m for t in trackers])
+    first, _ = trilaterate(np.broadcast_to(centres, (len(lengths), 3, 3)), lengths, hint=hint)
+    return first
+
+
+def angle_targets(log: Log, scene: Scene) -> np.ndarray:
+    """(n_points, 3): each point as the mean of its trackers' single angle-and-distance targets, the scene's values.
+
+    The ideal model's root hint and starting points: unlike eq. (2)-(5), this is well conditioned near the plane
+    of the trackers (the angles place the point across it).
+    """
+    found = complete_points(log, scene)
+    if sorted(found) != list(range(len(log.point_ids))):
+        raise ValueError("every point must have a complete (angle and distance) reading")
+    return np.array([found[j] for j in range(len(log.point_ids))])
+
+
+def ideal_calibrate(log: Log, scene: Scene, options: CalibrationOptions):
+    """Calibrate the ideal system (:func:`ideal_scene`) on the distances alone, one-shot.
+
+    The unknowns are those of eq. (31)-(38): the non-reference translations and every beam-length offset
+    (and the planes when free), the points as nuisance.  Starting points: :func:`angle_targets` with the
+    gimbal-mirror scene's guesses; the paper starts stage 2 from the pre-calibration of the trackers by their
+    own angles and distances (section 3.1, "the initial condition is not difficult to obtain").  The range-only
+    default (:func:`lt_graph.graph.initial_points.range_points`, eq. 2-5 from the guessed centres) does not do
+    here: the three trackers of Table 3 lie in the plane y = 0, the normals of planes 1 and 3 lie in it too, so
+    neither the planes nor the distances choose the side of y = 0, and eq. (4) is ill conditioned near it.
+    """
+    start = angle_targets(log, scene)
+    return calibrate(ideal_log(log), ideal_scene(scene), replace(options, procedure="one-shot",
+                                                                   measurements="distance"),
+                     initial_points={j: start[j] for j in range(len(start))})
+
+
+def verification_targets(log: Log, scene: Scene, computation: str, hint: np.ndarray | None = None) -> np.ndarray:
+    """The verification set's targets (n_points, 3) by one of :data:`VERIFICATIONS`, the scene's values held.
+
+    ``ideal-trilateration`` takes the root nearer ``hint`` (required for it).
+    """
     if computation == "trilateration":
         return trilaterated_targets(log, scene)
     if computation == "least-squares":
         return least_squares_targets(log, scene)
+    if computation == "ideal-trilateration":
+        if hint is None:
+            raise ValueError("the ideal trilateration needs a hint for the root")
+        return ideal_targets(log, scene, hint)
     raise ValueError(f"computation must be one of {VERIFICATIONS}")
 
 
@@ -222,14 +320,22 @@ def parameter_errors(parameters: ParameterSet, truth: ParameterSet) -> dict:
     """``|estimate - truth|`` per true parameter (rotations: the angle between them, rad; vectors: the norm).
 
     Summaries: ``position_um`` (largest tracker translation error), ``rotation_urad``,
-    ``range_offset_um``, ``mirror_center_um`` (largest |(dc_x, dc_y)|).
+    ``range_offset_um``, ``mirror_center_um`` (largest |(dc_x, dc_y)|); ``z``: per parameter with a sigma,
+    ``(estimate - truth) / sigma`` per component (rotations per roll, pitch, yaw; the two-stage procedure's
+    rotations and mirror parameters with stage 1's sigmas), ``z_rms`` and ``z_max`` over them all.
     """
     names = set(parameters.names())
-    each = {}
+    each, z = {}, {}
     for p in truth.parameters:
         if p.name not in names:
             continue
         value = parameters[p.name].value
+        sigma = parameters[p.name].sigma
+        if sigma is not None:  # error / sigma per component (rotations: roll, pitch, yaw)
+            scores = (np.atleast_1d(np.asarray(value, float)) - np.atleast_1d(np.asarray(p.value, float))) \
+                / np.atleast_1d(np.asarray(sigma, float))
+            if np.all(np.isfinite(scores)):
+                z[p.name] = scores.tolist()
         if p.name.endswith("rotation_rpy_deg"):
             relative = _rotation(value).T @ _rotation(p.value)
             each[p.name] = float(np.arccos(np.clip((np.trace(relative) - 1.0) / 2.0, -1.0, 1.0)))
@@ -244,7 +350,10 @@ def parameter_errors(parameters: ParameterSet, truth: ParameterSet) -> dict:
     centre = [math.hypot(each.get(f"{t}.alignment.mirror_center_x_m", math.nan),
                          each.get(f"{t}.alignment.mirror_center_y_m", math.nan)) for t in trackers]
     centre = [c for c in centre if math.isfinite(c)]
-    return {"each": each, "position_um": largest(".position_m", 1e6),
+    scores = np.concatenate([np.asarray(v, float) for v in z.values()]) if z else np.zeros(0)
+    return {"each": each, "z": z, "z_rms": float(np.sqrt(np.mean(scores ** 2))) if scores.size else math.nan,
+            "z_max": float(np.abs(scores).max()) if scores.size else math.nan,
+            "position_um": largest(".position_m", 1e6),
             "rotation_urad": largest(".rotation_rpy_deg", 1e6),
             "range_offset_um": largest(".range_offset_m", 1e6),
             "mirror_center_um": float(max(centre) * 1e6) if centre else math.nan}
@@ -262,19 +371,40 @@ def _plane_distance(points: np.ndarray, scene: Scene) -> np.ndarray:
     return np.abs((points - a) @ (normal / np.linalg.norm(normal)))
 
 
+def _hint(verification: Simulation) -> np.ndarray:
+    """The ideal model's root hint: the verification targets from the angles, with the verification scene's guesses."""
+    return angle_targets(verification.log, verification.scene)
+
+
 def _one(method: Method, calibration: Simulation, verification: Simulation, planes: str) -> dict:
     options = CalibrationOptions(procedure=method.procedure, measurements=method.measurements, progress=False)
+    scene = _calibration_scene(calibration, planes)
     start = time.perf_counter()
-    result = calibrate(calibration.log, _calibration_scene(calibration, planes), options)
+    if method.model == "ideal":
+        result = ideal_calibrate(calibration.log, scene, options)
+    else:
+        result = calibrate(calibration.log, scene, options)
     seconds = time.perf_counter() - start
     truth = verification.truth.position_m  # row k = point k
     align = planes == "free"
     errors = {}
-    for computation in VERIFICATIONS:
-        errors[computation] = _errors(verification_targets(verification.log, result.scene, computation), truth, align)
+    computations = ("ideal-trilateration",) if method.model == "ideal" else GIMBAL_VERIFICATIONS
+    hint = _hint(verification)
+    for computation in computations:
+        errors[computation] = _errors(verification_targets(verification.log, result.scene, computation, hint),
+                                      truth, align)
     calibration_points = np.array([result.points[j] for j in range(len(calibration.log.point_ids))])
     observability = result.observability
-    params = parameter_errors(result.parameters, calibration.truth_parameters)
+    if method.model == "ideal":  # no rotation or mirror parameter in the ideal model (the scene's guesses remain)
+        own = ParameterSet(tuple(p for p in result.parameters.parameters if ".alignment." not in p.name
+                                 and not p.name.endswith("rotation_rpy_deg")))
+        params = {**parameter_errors(own, calibration.truth_parameters), "rotation_urad": math.nan,
+                  "mirror_center_um": math.nan}
+    else:
+        params = parameter_errors(result.parameters, calibration.truth_parameters)
+    held = [p for p in result.parameters.parameters if ".alignment." in p.name or p.name.endswith("rotation_rpy_deg")]
+    stage_one = parameter_errors(ParameterSet(tuple(held)), calibration.truth_parameters) \
+        if method.procedure == "two-stage" and method.model != "ideal" else None
     return {
         "seed": calibration.seed, "verification_seed": verification.seed, "method": method.key,
         "points_per_plane": len(calibration.log.point_ids) // len(calibration.log.plane_ids),
@@ -292,6 +422,9 @@ def _one(method: Method, calibration: Simulation, verification: Simulation, plan
         "stages": [{"name": s.name, "seconds": s.seconds, "iterations": s.iterations} for s in result.stages],
         "rms_whitened": result.parameters.rms_whitened,
         "parameter_errors": params,
+        # two-stage: stage 1's rotations and mirror parameters against the truth, in units of stage 1's sigmas
+        "stage_one_z_rms": stage_one["z_rms"] if stage_one else math.nan,
+        "stage_one_z_max": stage_one["z_max"] if stage_one else math.nan,
         "warnings": list(result.warnings),
     }
 
@@ -301,9 +434,10 @@ def _floor(verification: Simulation, align: bool) -> list[dict]:
     scene = calibrated_scene(verification.scene, verification.truth_parameters)
     truth = verification.truth.position_m
     near = _plane_distance(truth, scene) < NEAR_PLANE_M
+    hint = _hint(verification)
     out = []
     for computation in VERIFICATIONS:
-        errors = _errors(verification_targets(verification.log, scene, computation), truth, align)
+        errors = _errors(verification_targets(verification.log, scene, computation, hint), truth, align)
         out.append({"seed": verification.seed, "verification": computation, **_stats(errors),
                     "errors_m": errors.tolist(), "near_plane": near.tolist(),
                     "mean_near_plane_m": float(errors[near].mean()) if near.any() else math.nan,
@@ -343,6 +477,16 @@ def _geomean(values) -> float:
     return float(np.exp(np.mean(np.log(values)))) if len(values) else math.nan
 
 
+def _max(values) -> float:
+    values = [v for v in values if np.isfinite(v)]
+    return float(max(values)) if values else math.nan
+
+
+def _mean(values) -> float:
+    values = [v for v in values if np.isfinite(v)]
+    return float(np.mean(values)) if values else math.nan
+
+
 def summary_rows(result: StudyResult) -> list[dict]:
     """Per (method, points per plane), pooled over seeds: verification max/mean/min, condition, time, parameters."""
     rows = []
@@ -354,7 +498,8 @@ def summary_rows(result: StudyResult) -> list[dict]:
                 continue
             errors = np.concatenate([r["errors_m"] for r in mine])
             conditions = [r["condition_number"] for r in mine]
-            other = {c: float(np.mean([r["other_verification"][c]["mean_m"] for r in mine])) for c in VERIFICATIONS}
+            other = {c: float(np.mean([r["other_verification"][c]["mean_m"] for r in mine]))
+                     for c in VERIFICATIONS if c in mine[0]["other_verification"]}
             rows.append({
                 "method": key, "points_per_plane": n, "calibration_points": mine[0]["calibration_points"],
                 "seeds": len(mine), "verification": mine[0]["verification"], **_stats(errors),
@@ -364,9 +509,12 @@ def summary_rows(result: StudyResult) -> list[dict]:
                 "rank_min": int(min(r["rank"] for r in mine)),
                 "seconds": float(np.mean([r["seconds"] for r in mine])),
                 "rms_whitened": float(np.mean([r["rms_whitened"] for r in mine])),
+                "stage_one_z_rms": float(np.sqrt(_mean([r["stage_one_z_rms"] ** 2 for r in mine]))),
+                "stage_one_z_max": _max([r["stage_one_z_max"] for r in mine]),
+                "z_rms": float(np.sqrt(_mean([r["parameter_errors"]["z_rms"] ** 2 for r in mine]))),
                 "iteration_limit_hits": int(sum(any(st["iterations"] >= limit for st in r["stages"]) for r in mine)),
                 "calibration_points_error_mean_m": float(np.mean([r["calibration_points_error_mean_m"] for r in mine])),
-                **{k: float(np.mean([r["parameter_errors"][k] for r in mine]))
+                **{k: _mean([r["parameter_errors"][k] for r in mine])
                    for k in ("position_um", "rotation_urad", "range_offset_um", "mirror_center_um")},
             })
     return rows
@@ -385,6 +533,30 @@ def floor_rows(result: StudyResult) -> list[dict]:
                      "mean_elsewhere_m": float(errors[~near].mean()) if (~near).any() else math.nan,
                      "near_plane_share": float(near.mean())})
     return rows
+
+
+SUMMARY_KEYS = {"ideal_distance_only_mean_um": "ideal/distance",
+                "angles_and_distance_mean_um": "one-shot/angles-and-distance",
+                "two_stage_angles_and_distance_mean_um": "two-stage/angles-and-distance"}
+
+
+def summary_json(result: StudyResult) -> dict:
+    """``summary.json`` of ``scripts/zhuang_simulation.py``: the mean verification errors (um, pooled over the seeds)
+    per number of points per plane, of the ideal distance-only calibration, the one-shot angle-and-distance one
+    and the two-stage angle-and-distance one (NaN where a method was not run), and each method's condition number
+    per number of points (geometric mean over the seeds), the lists aligned with ``points_per_plane``."""
+    rows = summary_rows(result)
+    sizes = list(result.config.points_per_plane)
+
+    def column(method: str, key: str, scale: float = 1.0) -> list[float]:
+        found = {r["points_per_plane"]: r[key] for r in rows if r["method"] == method}
+        return [float(found[n] * scale) if n in found else math.nan for n in sizes]
+
+    out: dict = {"points_per_plane": sizes}
+    for name, method in SUMMARY_KEYS.items():
+        out[name] = column(method, "mean_m", 1e6)
+    out["condition_numbers"] = {method: column(method, "condition_number") for method in result.config.methods}
+    return out
 
 
 TABLE_HEADER = ("method", "points/plane", "cal. points", "max [um]", "mean [um]", "min [um]", "condition",
@@ -419,7 +591,7 @@ def format_table(result: StudyResult) -> str:
 
 # ------------------------------------------------------------------------------------------------ figures
 COLOURS = {"max_m": "tab:red", "mean_m": "tab:blue", "min_m": "tab:green"}
-METHOD_COLOURS = {"two-stage/distance": "tab:red", "two-stage/angles-and-distance": "tab:blue",
+METHOD_COLOURS = {"ideal/distance": "tab:orange", "two-stage/distance": "tab:red", "two-stage/angles-and-distance": "tab:blue",
                   "one-shot/angles-and-distance": "tab:purple"}
 
 
@@ -433,7 +605,7 @@ def error_figure(result: StudyResult):
     groups = _by_method(result)
     floors = {f["verification"]: f for f in floor_rows(result)}
     panels = len(groups) + 1
-    columns = 2 if panels == 4 else panels
+    columns = 2 if panels == 4 else min(panels, 3)
     rows_ = math.ceil(panels / columns)
     fig, grid = plt.subplots(rows_, columns, figsize=(5.0 * columns, 3.8 * rows_), sharey=True, squeeze=False)
     axes = grid.ravel()
@@ -463,6 +635,40 @@ def error_figure(result: StudyResult):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     fig.suptitle("Verification-set target error after calibration (Zhuang fig. 7 and fig. 8 analogues)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+IDEAL_PANELS = (("ideal/distance", "fig. 7: distance only, ideal model"),
+                ("one-shot/angles-and-distance", "fig. 8: angles and distance (one-shot)"),
+                ("two-stage/angles-and-distance", "fig. 8: angles and distance (two-stage, the paper's)"))
+
+
+def ideal_figure(result: StudyResult):
+    """Fig. 7 against fig. 8 as the paper defines them: max, mean, min verification error against the number of
+    calibration points for the ideal distance-only calibration and the angle-and-distance ones (one panel each)."""
+    groups = _by_method(result)
+    panels = [(key, title) for key, title in IDEAL_PANELS if groups.get(key)]
+    if not panels:
+        raise ValueError("the study holds none of the methods of fig. 7 / fig. 8")
+    floors = {f["verification"]: f for f in floor_rows(result)}
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.8), sharey=True, squeeze=False)
+    for ax, (key, title) in zip(axes[0], panels):
+        rows = groups[key]
+        x = [r["calibration_points"] for r in rows]
+        for stat, label in (("max_m", "max"), ("mean_m", "mean"), ("min_m", "min")):
+            ax.plot(x, [r[stat] * 1e6 for r in rows], "o-", ms=3, color=COLOURS[stat], label=label)
+        floor = floors.get(METHODS[key].verification)
+        if floor is not None:
+            ax.axhline(floor["mean_m"] * 1e6, color="k", ls="--", lw=0.8,
+                       label="mean, true values" + (" (mirror terms dropped)" if key == "ideal/distance" else ""))
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("calibration points (3 planes x n)")
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0, 0].set_ylabel("|computed - true|, verification [um]")
+    fig.suptitle("Zhuang fig. 7 (ideal distance-only) against fig. 8 (angles and distance)", fontsize=10)
     fig.tight_layout()
     return fig
 
@@ -513,12 +719,24 @@ def comparison(result: StudyResult) -> dict:
 
     ratios("two-stage/angles-and-distance")
     ratios("one-shot/angles-and-distance")
+    ideal = groups.get("ideal/distance")
+    for other, prefix in (("one-shot/angles-and-distance", "ideal_"), ("two-stage/angles-and-distance",
+                                                                        "ideal_two_stage_")):
+        rows = groups.get(other)
+        if ideal and rows:
+            pairs = [(d, a) for d in ideal for a in rows if d["points_per_plane"] == a["points_per_plane"]]
+            out[f"{prefix}mean_ratio"] = [d["mean_m"] / a["mean_m"] for d, a in pairs]
+            out[f"{prefix}max_ratio"] = [d["max_m"] / a["max_m"] for d, a in pairs]
+            out[f"{prefix}points_per_plane"] = [d["points_per_plane"] for d, _ in pairs]
+            out[f"{prefix}mean_ratio_geomean"] = _geomean(out[f"{prefix}mean_ratio"])
     for key, rows in groups.items():
         out[key] = {"condition": [r["condition_number"] for r in rows],
                     "in_paper_band": [PAPER_CONDITION[0] <= r["condition_number"] <= PAPER_CONDITION[1] for r in rows],
                     "mean_first_m": rows[0]["mean_m"], "mean_last_m": rows[-1]["mean_m"],
                     "rms_whitened": [r["rms_whitened"] for r in rows],
                     "rotation_urad": [r["rotation_urad"] for r in rows],
+                    "stage_one_z_rms": [r["stage_one_z_rms"] for r in rows],
+                    "stage_one_z_max": [r["stage_one_z_max"] for r in rows],
                     "iteration_limit_hits": sum(r["iteration_limit_hits"] for r in rows)}
     return out
 
@@ -541,10 +759,19 @@ def zhuang_section(report: Report, result: StudyResult,
            "determined, so the verification targets are compared after the best rigid motion onto the true ones. ")
         + f"Each calibration is verified on an independent set ({config.verification_points_per_plane} points per "
         f"plane, seed {config.verification_seed_offset} + s) whose targets are computed from their readings alone with "
-        "the calibrated values held fixed and no plane constraint: after a distance-only calibration by the "
-        "trilateration of eq. (2)-(5) (the angles only place the beam on the mirror and choose the root of eq. 4), "
+        "the calibrated values held fixed and no plane constraint: after the ideal calibration by eq. (2)-(5) from its "
+        "fixed centres and the distances alone (the angles choose only the root), after a distance-only calibration "
+        "with the mirror model by the trilateration of eq. (2)-(5) (the angles only place the beam on the mirror and "
+        "choose the root of eq. 4), "
         "after an angle-and-distance calibration by the per-point least squares of the three trackers' full readings. "
         f"Errors are |computed - true| pooled over the seeds. The whole study took {result.seconds:.0f} s.")
+    if numbers.get("ideal_mean_ratio"):
+        s.figure(ideal_figure(result),
+                 "Zhuang fig. 7 against fig. 8: max, mean and min verification error against the number of calibration "
+                 "points, log scale, for the ideal distance-only calibration (fixed sphere centres, distances only) "
+                 "and the angle-and-distance calibrations. Dashed: the same verification computation with the true "
+                 "values (for the ideal model: the true positions and offsets with the mirror terms dropped).")
+        s.text(_ideal_text(result, numbers, floors))
     s.figure(error_figure(result),
              "Max, mean and min verification error against the number of calibration points, log scale. Dashed: the "
              "mean error of the same verification computation with the true parameters (the reading noise alone).")
@@ -559,15 +786,75 @@ def zhuang_section(report: Report, result: StudyResult,
             "beam-length offset |dl_r|, rotation), means over seeds; 'cal. pts': mean error of the calibration set's "
             "own points as the calibration estimated them (with the plane constraints).")
     largest = max(config.points_per_plane)
-    rows = [[key, *(r["mean_by_verification_m"][c] * 1e6 for c in VERIFICATIONS)]
+    rows = [[key, *(r["mean_by_verification_m"].get(c, math.nan) * 1e6 for c in VERIFICATIONS)]
             for key in config.methods for r in summary_rows(result)
             if r["method"] == key and r["points_per_plane"] == largest]
     rows.append(["true parameters", *(floors[c]["mean_m"] * 1e6 if c in floors else math.nan for c in VERIFICATIONS)])
-    s.table(("calibration", "trilateration, eq. 2-5 [um]", "least squares, angles and distances [um]"), rows,
-            f"Mean verification error at {largest} points per plane by both computations of the targets: the "
-            "calibration's part and the computation's part of the difference between fig. 7 and fig. 8.")
+    s.table(("calibration", "trilateration, eq. 2-5 [um]", "least squares, angles and distances [um]",
+             "ideal trilateration, fixed centres [um]"), rows,
+            f"Mean verification error at {largest} points per plane by each computation of the targets that applies "
+            "to the calibration (nan: not applicable; the ideal model has no mirror parameters): the calibration's "
+            "part and the computation's part of the difference between fig. 7 and fig. 8. 'true parameters': the "
+            "truth's poses, offsets and mirror parameters; in the ideal column the true positions and offsets with "
+            "the mirror terms dropped, i.e. what ignoring the mirror-centre offsets costs when nothing is calibrated.")
     s.text(_comparison_text(result, numbers, floors))
     return numbers
+
+
+def _verdict(ratios) -> str:
+    spread = _range_text(ratios, fmt=".2g")
+    if min(ratios) >= 10:
+        return f"smaller by an order of magnitude or more (ratio {spread}): the paper's order of magnitude holds"
+    if min(ratios) > 1:
+        return (f"smaller by a factor of {spread} only: the paper's order of magnitude does not hold" if max(ratios) < 10
+                else f"smaller by a factor of {spread}: an order of magnitude at some sizes only")
+    if max(ratios) <= 1:
+        return f"not smaller (ratio {spread}): the paper's order of magnitude does not hold"
+    return f"not reliably smaller (ratio {spread}): the paper's order of magnitude does not hold"
+
+
+def _ideal_text(result: StudyResult, numbers: dict, floors: dict) -> str:
+    """The paper's comparison as it defines it: the ideal distance-only model (fig. 7) against angles and distance."""
+    ratio = numbers.get("ideal_mean_ratio")
+    if not ratio:
+        return ""
+    rows = {r["method"]: r for r in summary_rows(result) if r["points_per_plane"] == max(result.config.points_per_plane)}
+    parts = [(
+        "Fig. 7 against fig. 8 as the paper defines them. Section 2: \"using only distance measurements in computing "
+        "the coordinate measurements can be accurate only when the laser tracking system is ideal\". The ideal "
+        "distance-only calibration (ideal/distance) holds every sphere centre at its tracker's origin (no mirror-centre "
+        "offset, no dependence on the angles: eq. 20-21 with c_k = 0, so the rotations drop out), reads l = l_m + l_r "
+        "(eq. 10 without l_s) and calibrates the translations 1t_2, 1t_3 and the beam-length offsets (eq. 31-38) from "
+        "the distances alone, one-shot; its verification targets are the trilateration of eq. (2)-(5) from the fixed "
+        "centres (the angles choose only the root). "
+        f"The mean verification error of the angle-and-distance calibration (one-shot, every parameter) is "
+        f"{_verdict(ratio)} (mean-error ratio ideal / angles-and-distance per number of points per plane "
+        f"{', '.join(f'{n}: {x:.2g}' for n, x in zip(numbers['ideal_points_per_plane'], ratio))}; geometric mean "
+        f"{numbers['ideal_mean_ratio_geomean']:.2g}; max-error ratio {_range_text(numbers['ideal_max_ratio'], fmt='.2g')}).")]
+    two = numbers.get("ideal_two_stage_mean_ratio")
+    if two:
+        parts.append(f"Against the paper's own two-stage angle-and-distance calibration the ratio is "
+                     f"{_range_text(two, fmt='.2g')} (geometric mean {numbers['ideal_two_stage_mean_ratio_geomean']:.2g}).")
+    ideal_floor = floors.get("ideal-trilateration")
+    ideal, angles = rows.get("ideal/distance"), rows.get("one-shot/angles-and-distance")
+    if ideal_floor and ideal and angles:
+        parts.append(
+            "Why: ignoring the mirror terms costs the ideal model, at the true positions and offsets, a mean error "
+            f"of {ideal_floor['mean_m'] * 1e6:.3g} um (max {ideal_floor['max_m'] * 1e6:.3g} um; the Table 2 mirror "
+            "offsets of 0.1 mm move the incidence point by a few tenths of a mm and change l_s smoothly over the "
+            "patch); the calibration absorbs most of that smooth part into the translations and beam-length offsets, "
+            f"leaving {ideal['mean_m'] * 1e6:.3g} um at {ideal['points_per_plane']} points per plane. The "
+            f"angle-and-distance calibration gets {angles['mean_m'] * 1e6:.3g} um there, but not far below: its "
+            "mirror-centre offsets are hardly identified by the plane constraints (largest error "
+            f"{angles['mirror_center_um']:.3g} um against the true offset's "
+            f"{math.hypot(multibeam.TRUE_ALIGNMENT['mirror_center_x_m'], multibeam.TRUE_ALIGNMENT['mirror_center_y_m']) * 1e6:.3g}"
+            " um), so the "
+            "angles predict the incidence points only partly, and the verification itself leaves "
+            f"{floors['least-squares']['mean_m'] * 1e6:.3g} um with the true parameters. An order of magnitude "
+            "would presumably need mirror offsets whose effect the translations and offsets cannot absorb (larger, "
+            "or targets over a wider range of joint angles) or mirror parameters identified much better than "
+            "here; that is not tested here.")
+    return " ".join(parts)
 
 
 def _comparison_text(result: StudyResult, numbers: dict, floors: dict) -> str:
@@ -586,9 +873,10 @@ def _comparison_text(result: StudyResult, numbers: dict, floors: dict) -> str:
             larger = [n for n, x in zip(numbers["points_per_plane"], ratio) if x <= 1]
             verdict = (f"not reliably smaller: the ratio is {spread}, at or below 1 at "
                        f"{', '.join(str(n) for n in larger)} points per plane")
-        parts.append("Order of magnitude: Zhuang states that the target error after the angle-and-distance calibration "
-                     "is an order of magnitude smaller than after the distance-only one. Here, both by the two-stage "
-                     "procedure, the mean verification error after the angle-and-distance calibration is "
+        parts.append("The project's earlier distance-only calibration (two-stage/distance: stage 2 from the distances "
+                     "only, but the angles still place the beam on the mirror with stage 1's mirror parameters, so not "
+                     "the paper's ideal model) against the two-stage angle-and-distance one, both by the two-stage "
+                     "procedure: the mean verification error after the angle-and-distance calibration is "
                      f"{verdict} (ratio: distance-only error / angle-and-distance error); the ratio of the max errors "
                      f"is {_range_text(numbers.get('max_ratio', []), fmt='.2g')}.")
     angles, one = numbers.get("two-stage/angles-and-distance"), numbers.get("one-shot/angles-and-distance")
@@ -599,7 +887,12 @@ def _comparison_text(result: StudyResult, numbers: dict, floors: dict) -> str:
             text += f", the one-shot fits {_range_text(one['rms_whitened'], fmt='.2g')}"
         parts.append(text + ": stage 2 holds stage 1's rotations and mirror parameters, identified by each tracker "
                      f"alone (largest rotation errors {_range_text(angles['rotation_urad'], fmt='.0f')} urad against "
-                     f"{ANGLE_SIGMA_RAD * 1e6:.0f} urad of angle noise), so the angles cannot be fitted and bias the "
+                     f"{ANGLE_SIGMA_RAD * 1e6:.0f} urad of angle noise). That is not a failed stage 1: stage 1 fits its "
+                     "own readings to the noise, and its errors are those its own sigmas allow (error / sigma over the "
+                     f"rotations and mirror parameters: RMS {_range_text(angles['stage_one_z_rms'], fmt='.2g')}, "
+                     f"largest {_range_text(angles['stage_one_z_max'], fmt='.2g')}; docs/zhuang.md holds an independent "
+                     "solve of it): one tracker alone sees its rotation and beam only through the planarity of its own "
+                     "points, to about a mrad. With those values held, stage 2's angles cannot be fitted and bias the "
                      "translations and beam-length offsets fitted to them, most with few points. The distance-only "
                      "stage 2 is nearly blind to those rotations (they act through the 0.1 mm mirror offset only, "
                      "Theorem 2).")

@@ -232,3 +232,105 @@ def gimbal_scene(alignment: dict, *, rotations: bool = True, offsets: bool = Fal
             rotation_sigma=0.01 if rotations and not reference else None,
             range_offset_sigma=1e-3 if offsets else None))
     return Scene(tuple(trackers), plane_specs(TABLE1_PLANES))
+
+
+# ------------------------------------------------------------------------------------------------ stage 1, independently
+def _skew(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _expm_so3(w: np.ndarray) -> np.ndarray:
+    angle = float(np.linalg.norm(w))
+    k = _skew(w)
+    if angle < 1e-12:
+        return np.eye(3) + k
+    return np.eye(3) + math.sin(angle) / angle * k + (1.0 - math.cos(angle)) / angle ** 2 * k @ k
+
+
+def independent_stage_one(log: Log, scene: Scene, k: int, start: dict | None = None) -> dict:
+    """Zhuang's stage 1 for tracker ``k`` (its own angles and distances, the scene's planes known) by
+    ``scipy.optimize.least_squares``, independent of the factor graph: residuals in *reading* space
+    (the predicted (l_m, theta1, theta2) of each point by :func:`gimbal_mirror.reading_from_target`, less the
+    reading, over the scene's sigmas; the graph whitens in target space), finite-difference Jacobians (the graph's
+    are analytic), the rotation as ``R0 expm([w]x)``.  The same priors as the scene's (pose: rotation and
+    translation about the guess in the guess's frame, as ``PriorFactorPose3``; offset; mirror parameters) and
+    the same plane factors (``n . p - a`` over the roughness).
+
+    ``start``: initial values {"rotation": R, "position": t, "params": (9,), "offset": l_r, "points": (n, 3)};
+    by default the scene's guesses and the points from the tracker's own readings.  Returns the solution
+    (same keys), the cost ``0.5 |r|^2``, the whitened reading RMS and the Gauss-Newton covariance of the
+    tracker's unknowns (``sigma``: named as in the result's ``names``).
+    """
+    from scipy.optimize import least_squares
+
+    tracker = scene.tracker(log.tracker_ids[k])
+    rows = np.flatnonzero(log.tracker == k)
+    point_of = log.point[rows]
+    points_used = np.unique(point_of)
+    index = {int(j): i for i, j in enumerate(points_used)}
+    local = np.array([index[int(j)] for j in point_of])
+    measured = np.column_stack([log.range_m[rows], log.azimuth_rad[rows], log.zenith_rad[rows]])
+    sigmas = tracker.measurement_sigmas
+    plane_of = {int(log.point[r]): int(log.plane[r]) for r in rows if log.plane[r] >= 0}
+    planes = [scene.plane(pid) for pid in log.plane_ids]
+    estimate_pose = not tracker.reference and tracker.position_sigma_m is not None
+    R0 = rotation_from_rpy(*tracker.rotation_rpy_rad)
+    t0 = np.asarray(tracker.position_m, float)
+    p0 = gimbal_mirror.params_from_dict(tracker.alignment)
+    psig = np.array([tracker.alignment_sigma[name] for name in gimbal_mirror.PARAMETER_NAMES])
+    if start is None:
+        own = gimbal_mirror.target_from_reading(measured[:, 0], measured[:, 1], measured[:, 2], p0,
+                                                tracker.range_offset_m) @ R0.T + t0
+        pts = np.array([own[local == i].mean(axis=0) for i in range(len(points_used))])
+        start = {"rotation": R0, "position": t0, "params": p0, "offset": tracker.range_offset_m, "points": pts}
+    names = (["rotation_w_x", "rotation_w_y", "rotation_w_z", "position_x", "position_y", "position_z"]
+             if estimate_pose else []) + list(gimbal_mirror.PARAMETER_NAMES) + ["range_offset_m"]
+    n_tracker = len(names)
+
+    def unpack(x):
+        at = 0
+        if estimate_pose:
+            rotation, position, at = R0 @ _expm_so3(x[0:3]), x[3:6], 6
+        else:
+            rotation, position = R0, t0
+        params, offset = x[at:at + 9], x[at + 9]
+        return rotation, position, params, offset, x[n_tracker:].reshape(-1, 3)
+
+    def residual(x):
+        rotation, position, params, offset, pts = unpack(x)
+        predicted = np.column_stack(gimbal_mirror.reading_from_target(to_tracker(pts[local], rotation, position),
+                                                                     params, offset))
+        misfit = predicted - measured
+        misfit[:, 1:] = (misfit[:, 1:] + np.pi) % (2 * np.pi) - np.pi
+        out = [(misfit / sigmas).ravel()]
+        for j, i in index.items():
+            if j in plane_of:
+                plane = planes[plane_of[j]]
+                out.append([(np.dot(plane.normal, pts[i]) - plane.offset_m) / plane.roughness_m])
+        if estimate_pose:
+            out.append(x[0:3] / tracker.rotation_sigma_rad)
+            out.append(R0.T @ (position - t0) / tracker.position_sigma_m)
+        out.append((params - p0) / psig)
+        out.append([(offset - tracker.range_offset_m) / tracker.range_offset_sigma_m])
+        return np.concatenate([np.ravel(o) for o in out])
+
+    w = np.zeros(3)
+    if estimate_pose:
+        relative = R0.T @ start["rotation"]
+        angle = math.acos(np.clip((np.trace(relative) - 1.0) / 2.0, -1.0, 1.0))
+        axis = np.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0],
+                         relative[1, 0] - relative[0, 1]])
+        w = axis * (0.5 if angle < 1e-12 else angle / (2.0 * math.sin(angle)))
+    x0 = np.concatenate([np.concatenate([w, start["position"]]) if estimate_pose else np.zeros(0),
+                         start["params"], [start["offset"]], np.ravel(start["points"])])
+    solution = least_squares(residual, x0, jac="3-point", method="trf", x_scale="jac", ftol=1e-15, xtol=1e-15,
+                             gtol=1e-15, max_nfev=200)
+    rotation, position, params, offset, pts = unpack(solution.x)
+    J = solution.jac
+    covariance = np.linalg.inv(J.T @ J)[:n_tracker, :n_tracker]
+    r = residual(solution.x)
+    reading = r[:3 * len(rows)]
+    return {"rotation": rotation, "position": position, "params": params, "offset": float(offset), "points": pts,
+            "cost": float(0.5 * r @ r), "rms_whitened": float(np.sqrt(np.mean(reading ** 2))), "names": names,
+            "sigma": np.sqrt(np.diag(covariance)), "nfev": int(solution.nfev), "status": int(solution.status),
+            "point_ids": points_used}

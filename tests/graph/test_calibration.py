@@ -132,3 +132,90 @@ def test_cli_calibrate_refuses_a_kinematic_log(tmp_path, capsys):
     message = capsys.readouterr().err
     assert "log.csv:" in message and "kinematic" in message
     assert not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------------------------------------------ Zhuang's stage 1
+def _stage_one(sim, k: int):
+    """Stage 1 of the two-stage procedure for tracker k exactly as ``_two_stage`` runs it (planes known)."""
+    from lt_graph.graph.calibration import _alone
+
+    scene = known_planes(sim.scene, sim.truth_parameters)
+    sub = Scene((scene.tracker(sim.log.tracker_ids[k]),), scene.planes, None)
+    one = _alone(sim.log, k)
+    return one, sub, calibrate(one, sub, CalibrationOptions(progress=False))
+
+
+def test_stage_one_is_the_least_squares_solution_and_its_errors_are_its_sigmas():
+    """Zhuang's stage 1 (one tracker alone: its pose, mirror parameters and beam-length offset from its own angles
+    and distances, the planes known) leaves the rotations and mirror parameters mrad off the truth with 17 urad
+    of angle noise.  That is the problem's, not a defect: an independent solve of the same problem
+    (``scipy.optimize.least_squares``, residuals in reading space, finite-difference Jacobians:
+    ``_zhuang_setups.independent_stage_one``) reaches the same parameters to a small fraction of their sigmas
+    with the same sigmas, the fit is at the noise (whitened RMS below 1: each point's three readings and three
+    coordinates leave only its plane constraint as redundancy), and the errors are within their sigmas.
+
+    Measured (docs/zhuang.md; multibeam seed 0, 6 points per plane, T2): parameters within 0.01 sigma of the
+    independent solve, rotation 19 urad apart (sigmas 1.0-1.8 mrad), sigmas equal to 0.1 %, whitened RMS 0.289
+    both; errors 2.2 mrad in rotation, |z| at most 2.4."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    import _zhuang_setups as Z
+    from lt_graph.models import gimbal_mirror
+
+    sim = simulate(seed=0, points_per_plane=6)
+    one, sub, graph = _stage_one(sim, 1)
+    tid = "T2"
+    found = {p.name: p for p in graph.parameters.parameters}
+    independent = Z.independent_stage_one(one, sub, 0)
+    assert independent["status"] > 0
+    names = gimbal_mirror.PARAMETER_NAMES
+    params = np.array([found[f"{tid}.alignment.{n}"].value for n in names], float)
+    sigmas = np.array([found[f"{tid}.alignment.{n}"].sigma for n in names], float)
+    assert np.all(np.abs(params - independent["params"]) < 0.1 * sigmas)  # measured <= 0.01 sigma
+    at = len(independent["names"]) - 10
+    assert independent["sigma"][at:at + 9] == pytest.approx(sigmas, rel=0.02)  # measured 0.1 %
+    position = np.asarray(found[f"{tid}.position_m"].value, float)
+    assert np.all(np.abs(position - independent["position"]) < 0.1 * np.asarray(found[f"{tid}.position_m"].sigma))
+    rotation = rotation_from_rpy(*np.radians(found[f"{tid}.rotation_rpy_deg"].value))
+    rotation_sigma = np.radians(np.asarray(found[f"{tid}.rotation_rpy_deg"].sigma, float))
+    apart = np.arccos(np.clip((np.trace(rotation.T @ independent["rotation"]) - 1) / 2, -1, 1))
+    assert apart < 0.1 * rotation_sigma.min()  # measured 19 urad against 1.0 mrad
+    offset = found[f"{tid}.range_offset_m"]
+    assert abs(offset.value - independent["offset"]) < 0.1 * offset.sigma
+    # the fit is at the noise, on both solvers
+    assert graph.parameters.rms_whitened < 1.0
+    assert graph.parameters.rms_whitened == pytest.approx(independent["rms_whitened"], rel=0.01)
+    # the errors against the truth are mrad, and within their sigmas
+    truth = {p.name: p.value for p in sim.truth_parameters.parameters}
+    true_rotation = rotation_from_rpy(*np.radians(truth[f"{tid}.rotation_rpy_deg"]))
+    error = np.arccos(np.clip((np.trace(rotation.T @ true_rotation) - 1) / 2, -1, 1))
+    assert error > 20 * (30e-6 / np.sqrt(3))  # far above the angle noise: measured 2.2 mrad
+    z = _z_scores(graph, sim.truth_parameters)
+    assert len(z) == 16 and np.all(np.abs(z) < 4.0)  # measured at most 2.4
+
+
+def test_stage_one_errors_are_unit_normal_in_their_sigmas_across_seeds():
+    """Over the three trackers of seeds 0-3 (12 points per plane), stage 1's 252 errors / sigmas (poses, offsets,
+    mirror parameters) have an RMS near 1: the sigmas are honest and the errors are the data's.  Measured (seeds
+    0-5, docs/zhuang.md): RMS 1.00, largest |z| 2.3, whitened fit RMS 0.27-0.44."""
+    scores, fits = [], []
+    for seed in range(4):
+        sim = simulate(seed=seed, points_per_plane=12)
+        for k in range(3):
+            _, _, result = _stage_one(sim, k)
+            fits.append(result.parameters.rms_whitened)
+            scores.append(_z_scores(result, sim.truth_parameters))
+    scores = np.concatenate(scores)
+    assert len(scores) == 4 * (10 + 16 + 16)
+    assert 0.7 < np.sqrt(np.mean(scores ** 2)) < 1.3
+    assert np.abs(scores).max() < 4.5
+    assert max(fits) < 1.0
+
+
+def test_initial_points_are_one_shot_only(simulation):
+    scene = known_planes(simulation.scene, simulation.truth_parameters)
+    with pytest.raises(ValueError, match="one-shot"):
+        calibrate(simulation.log, scene, CalibrationOptions(procedure="two-stage", progress=False),
+                  initial_points={0: np.zeros(3)})

@@ -1,6 +1,6 @@
 """Zhuang fig. 7 / fig. 8 study (lt_graph.report.zhuang) on a tiny configuration: 6 and 12 points per plane, one seed.
 
-About 12 s.  The numbers the bounds are set against (seed 0, verification seed 1000, 10 points
+About 6 s.  The numbers the bounds are set against (seed 0, verification seed 1000, 10 points
 per plane, planes known), measured when this test was written:
 
 * with the true parameters the trilateration of eq. (2)-(5) leaves a mean error of 16.7 um (max
@@ -10,7 +10,9 @@ per plane, planes known), measured when this test was written:
 * mean verification error after calibration: two-stage distance 194 / 74 um, two-stage angles and
   distance 284 / 99 um, one-shot angles and distance 19.5 / 35 um (6 / 12 points per plane); max
   2.5 mm (two-stage distance, 6 points per plane: a target near the trackers' plane y = 0);
-* condition numbers 290 (two-stage, angles and distance) to 3.2e4 (one-shot, 42 parameters).
+* condition numbers 290 (two-stage, angles and distance) to 3.2e4 (one-shot, 42 parameters);
+* the ideal distance-only model (fixed centres, tests/report/test_zhuang_ideal.py): 145 / 34 um, its
+  trilateration with the true positions and offsets 177 um (the mirror terms dropped).
 
 The paper's claim that the angle-and-distance calibration is an order of magnitude better is not
 asserted: with the two-stage procedure it does not hold here (the study reports that); what is
@@ -43,7 +45,7 @@ def _rows(study, method):
 
 
 def test_every_calibration_identifies_all_its_parameters_with_a_moderate_condition_number(study):
-    assert len(study.records) == 2 * 3
+    assert len(study.records) == 2 * 4
     for r in study.records:
         assert r["rank"] == r["n_parameters"] == (42 if r["method"].startswith("one-shot") else 9)
         # measured 290 to 3.2e4; the paper's 1e3-1e4 lies inside this band
@@ -83,7 +85,9 @@ def test_angle_and_distance_one_shot_beats_distance_only(study):
 def test_calibration_leaves_errors_above_the_noise_floor(study):
     floors = {f["verification"]: f for f in floor_rows(study)}
     for r in summary_rows(study):
-        assert r["mean_m"] > 0.8 * floors[r["verification"]]["mean_m"]
+        # the ideal model's 'floor' (true values, mirror terms dropped) is no floor: calibration absorbs part of it
+        floor = floors["least-squares" if r["verification"] == "ideal-trilateration" else r["verification"]]
+        assert r["mean_m"] > 0.8 * floor["mean_m"]
 
 
 def test_parameter_errors_of_the_truth_are_zero():
@@ -100,8 +104,8 @@ def test_figures_section_and_json(study):
     report = Report("test")
     numbers = zhuang_section(report, study)
     page = report.render()
-    assert page.count("<img") == 2 and page.count("<table>") == 2
+    assert page.count("<img") == 3 and page.count("<table>") == 2
     assert "10^3" in page and "order of magnitude" in page
     assert len(numbers["mean_ratio"]) == 2 and all(math.isfinite(x) and x > 0 for x in numbers["mean_ratio"])
     document = json.loads(json.dumps(study.to_json()))
-    assert len(document["summary"]) == 6 and len(document["floor_summary"]) == 2
+    assert len(document["summary"]) == 8 and len(document["floor_summary"]) == 3
