@@ -28,6 +28,7 @@ DECISIVE_SIGMAS = 3.0  # range_points: a plane picks a root when the two roots' 
 COLLINEAR_EXTENT = 1e-3  # range_points: trackers off their best line by less than this share of their spread are on it
 #: why range_points took a point's root (the rules of its docstring), in words
 ROOT_RULES = {
+    "ranges": "the only root that fits the ranges (the trackers are off one plane): the data decide",
     "plane": "the root nearer the point's plane (rule 1): the data decide",
     "side": "the root on the side of the trackers' plane where the other points lie (rule 2): the ranges alone "
             "fit its mirror image as well",
@@ -92,7 +93,9 @@ def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = 
     eq. (2)-(5) in closed form for three trackers, least squares for more.
 
     **Which of the two mirror roots** (three trackers, or more in one plane; the roots are mirror images
-    through the trackers' plane):
+    through the trackers' plane; with four or more nearly in one plane, the two best-fit candidates):
+
+    0. where only one of the two fits the ranges (within :data:`INCONSISTENT_SIGMAS`), that one;
 
     1. the one nearer the plane the point lies on (the log's ``plane`` column, the scene's plane), when
        the two distances differ by more than :data:`DECISIVE_SIGMAS` times the combined sigma (plane
@@ -184,6 +187,13 @@ def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = 
                              "line", line_of(j0)) from None
         sigma = float(np.sqrt(np.sum(sigma_all[ks] ** 2)))
         chosen, rule = _choose_roots(log, scene, group, first, second, mean, normal, sigma, placed_points)
+        # rule 0: where only one of the two roots fits the ranges (centres off one plane), the ranges decide
+        other = np.where(np.all(chosen == first, axis=1)[:, None], second, first)
+        worst = lambda p: np.abs(sphere_residuals(p, centres, lengths)).max(axis=1)  # noqa: E731
+        fits, other_fits = worst(chosen) <= INCONSISTENT_SIGMAS * sigma, worst(other) <= INCONSISTENT_SIGMAS * sigma
+        swap = ~fits & other_fits
+        chosen[swap] = other[swap]
+        rule = ["ranges" if s else r for s, r in zip(swap, rule)]
         if reasons is not None:
             reasons.update({int(j): r for j, r in zip(group, rule) if r})
         misfit = np.abs(sphere_residuals(chosen, centres, lengths))  # the nearest point to spheres that miss

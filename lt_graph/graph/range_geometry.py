@@ -31,7 +31,6 @@ import math
 import numpy as np
 
 from ..models.readings import instrument_of
-from ..models.trilateration import centres_plane
 from ..types import Log, Scene
 from .initial_points import ROOT_RULES, complete_points, range_points
 
@@ -143,26 +142,21 @@ def range_findings(log: Log, scene: Scene) -> tuple[str, ...]:
                    f"normal through the reference tracker without changing a range{extra} (Zhuang Theorem 4, "
                    "eq. 39: a single plane cannot calibrate a multi-tracker system); add points on a plane of "
                    "another normal")
-    centres = np.array([t.position_m for t in trackers], float)
-    try:
-        _, _, extent = centres_plane(centres)
-        coplanar = len(centres) == 3 or extent[2] <= 1e-3 * extent[0]
-    except ValueError:
-        coplanar = False
     free_points = points[plane_of[points] < 0]
-    if coplanar and len(free_points):
+    if len(free_points):
         reasons: dict[int, str] = {}
         range_points(log, scene, complete_points(log, scene), strict=False, reasons=reasons)
-        chosen = {}
+        chosen: dict[str, list[str]] = {}
         for j in free_points:
             rule = reasons.get(int(j))
             if rule in ("side", "up"):
                 chosen.setdefault(rule, []).append(log.point_ids[int(j)])
         for rule, ids in chosen.items():
             shown = ", ".join(ids[:5]) + (f" and {len(ids) - 5} more" if len(ids) > 5 else "")
-            out.append(f"the trackers {names} lie in one plane and {len(ids)} point{'s' if len(ids) > 1 else ''} "
-                       f"({shown}) lie on no plane: each has a mirror image through the trackers' plane with the "
-                       f"same ranges, a discrete ambiguity no derivative shows; taken: {ROOT_RULES[rule]}")
+            out.append(f"the trackers {names} lie in one plane (or so nearly that the ranges cannot tell the sides "
+                       f"apart) and {len(ids)} point{'s' if len(ids) > 1 else ''} ({shown}) lie on no plane: each "
+                       "has a mirror image through the trackers' plane with the same ranges, a discrete ambiguity "
+                       f"no derivative shows; taken: {ROOT_RULES[rule]}")
     count = redundancy(log, scene)
     needed = count["point_unknowns"] + count["parameters"] - count["gauges"]
     if count["redundancy"] < 0:

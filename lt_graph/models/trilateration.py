@@ -97,6 +97,7 @@ def multibeam_targets(interferometer_m, theta1_rad, theta2_rad, rotations, posit
 
 COPLANAR = 1e-6  # centres whose smallest principal extent is below this fraction of the largest lie in a plane
 GAUSS_NEWTON_STEPS = 5
+NEAR_PLANE_STEPS = 12  # n > 3: the candidates start far (a nearly planar set-up's linear solution): more steps
 
 
 def centres_plane(centres) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -122,16 +123,29 @@ def sphere_residuals(points, centres, lengths) -> np.ndarray:
     return np.linalg.norm(points[:, None, :] - centres[None, :, :], axis=2) - np.asarray(lengths, float)
 
 
-def _gauss_newton(points: np.ndarray, centres: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """A few damped Gauss-Newton steps on ``sum_k (|p - c_k| - l_k)^2``, every point at once."""
-    for _ in range(GAUSS_NEWTON_STEPS):
+def _gauss_newton(points: np.ndarray, centres: np.ndarray, lengths: np.ndarray,
+                  steps: int = GAUSS_NEWTON_STEPS) -> np.ndarray:
+    """Levenberg-Marquardt steps on ``sum_k (|p - c_k| - l_k)^2``, every point at once: a step that does not
+    lower a point's cost is refused and its damping raised tenfold (near the centres' plane the Jacobian's
+    normal component vanishes and an undamped step can throw the point metres away)."""
+    def cost(p):
+        return np.sum(sphere_residuals(p, centres, lengths) ** 2, axis=1)
+
+    current = cost(points)
+    damping = np.full(len(points), 1e-12)
+    for _ in range(steps):
         offset = points[:, None, :] - centres[None, :, :]  # (m, n, 3)
         distance = np.linalg.norm(offset, axis=2)
         jacobian = offset / np.where(distance > 0, distance, 1.0)[..., None]
         residual = distance - lengths
         normal = np.einsum("mki,mkj->mij", jacobian, jacobian)
-        normal = normal + 1e-12 * np.trace(normal, axis1=1, axis2=2)[:, None, None] * np.eye(3)
-        points = points - np.linalg.solve(normal, np.einsum("mki,mk->mi", jacobian, residual)[..., None])[..., 0]
+        normal = normal + damping[:, None, None] * np.trace(normal, axis1=1, axis2=2)[:, None, None] * np.eye(3)
+        trial = points - np.linalg.solve(normal, np.einsum("mki,mk->mi", jacobian, residual)[..., None])[..., 0]
+        trial_cost = cost(trial)
+        better = trial_cost <= current
+        points = np.where(better[:, None], trial, points)
+        current = np.where(better, trial_cost, current)
+        damping = np.where(better, np.maximum(damping * 0.1, 1e-12), damping * 10.0)
     return points
 
 
@@ -140,12 +154,15 @@ def multilaterate(centres, lengths) -> tuple[np.ndarray, np.ndarray]:
 
     * n = 3: eq. (2)-(5) (:func:`trilaterate`): the two roots, mirror images through the centres'
       plane (the first on the +normal side of :func:`centres_plane`).
-    * n > 3, centres not in one plane: the differences ``|p - c_k|^2 - |p - c_1|^2 = l_k^2 - l_1^2``
-      are linear in p (eq. 2-3 generalised), solved by least squares, then refined by Gauss-Newton on
-      the distances: one target, returned as both roots.
-    * n > 3, centres in one plane: the same least squares gives the target's projection on that
-      plane, its height ``+- sqrt(mean_k(l_k^2 - |p' - c_k|^2))`` (eq. 4, clipped at 0) the mirror
-      pair; both refined by Gauss-Newton.
+    * n > 3, centres in one plane: the differences ``|p - c_k|^2 - |p - c_1|^2 = l_k^2 - l_1^2``
+      are linear in p (eq. 2-3 generalised); their least squares in the plane gives the target's
+      projection on it, its height ``+- sqrt(mean_k(l_k^2 - |p' - c_k|^2))`` (eq. 4, clipped at 0)
+      the mirror pair; both refined by Gauss-Newton on the distances.
+    * n > 3, centres not in one plane: the same differences solved by least squares in 3-D, refined
+      by Gauss-Newton: one target, returned as both roots -- unless the two roots from the centres'
+      best-fit plane (as above) fit the distances better.  Nearly planar centres (an out-of-plane
+      extent that the poses' errors swamp) make the 3-D solution ill-conditioned: it can land metres
+      off, and the planar pair is then the better start; which of the two fits is for the caller.
 
     Spheres that do not quite meet give the point nearest to all of them (in the centres' plane for
     n = 3, eq. 4 clipped); :func:`sphere_residuals` tells how far off that is.  Raises ValueError for
@@ -165,16 +182,20 @@ def multilaterate(centres, lengths) -> tuple[np.ndarray, np.ndarray]:
     a = 2.0 * (centres[1:] - centres[0])
     b = (np.sum(centres[1:] ** 2, axis=1) - np.sum(centres[0] ** 2))[None, :] - lengths[:, 1:] ** 2 \
         + lengths[:, :1] ** 2  # (m, n - 1)
-    if extent[2] > COPLANAR * extent[0]:
-        point, *_ = np.linalg.lstsq(a, b.T, rcond=None)
-        point = _gauss_newton(point.T, centres, lengths)
-        return point, point.copy()
     _, _, vt = np.linalg.svd(centres - mean)
-    axes = vt[:2]  # the centres' plane
+    axes = vt[:2]  # the centres' (best-fit) plane
     local, *_ = np.linalg.lstsq(a @ axes.T, (b - (a @ mean)[None, :]).T, rcond=None)  # p = mean + axes^T u
     foot = mean + local.T @ axes
     height = np.sqrt(np.clip(np.mean(lengths ** 2 - np.sum((foot[:, None, :] - centres) ** 2, axis=2), axis=1),
                              0.0, None))
-    first = _gauss_newton(foot + height[:, None] * normal, centres, lengths)
-    second = _gauss_newton(foot - height[:, None] * normal, centres, lengths)
-    return first, second
+    first = _gauss_newton(foot + height[:, None] * normal, centres, lengths, NEAR_PLANE_STEPS)
+    second = _gauss_newton(foot - height[:, None] * normal, centres, lengths, NEAR_PLANE_STEPS)
+    if extent[2] <= COPLANAR * extent[0]:
+        return first, second
+    # centres off one plane: the linear solution is unique, but ill-conditioned when they are nearly in one (the
+    # out-of-plane extent small against the distances); it is kept where it fits better than both planar roots
+    point, *_ = np.linalg.lstsq(a, b.T, rcond=None)
+    point = _gauss_newton(point.T, centres, lengths, NEAR_PLANE_STEPS)
+    fit = [np.sqrt(np.mean(sphere_residuals(q, centres, lengths) ** 2, axis=1)) for q in (point, first, second)]
+    linear = fit[0] <= np.minimum(fit[1], fit[2]) * (1.0 + 1e-9) + 1e-12
+    return np.where(linear[:, None], point, first), np.where(linear[:, None], point, second)
