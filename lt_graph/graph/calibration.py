@@ -81,6 +81,7 @@ __all__ = ["CalibrationOptions", "CalibrationResult", "calibrate", "PROCEDURES",
 
 PROCEDURES = ("one-shot", "two-stage")
 POOR_FIT = 3.0  # whitened residual RMS above which the result is flagged
+RANGE_RESTARTS = 6  # _replace_range_points: solves from points placed again by their ranges
 MEASUREMENTS = ("angles-and-distance", "distance")
 ENGINES = ("auto", "batched", "gtsam")
 
@@ -314,7 +315,51 @@ def _one_shot(log: Log, scene: Scene, options: CalibrationOptions,
               initial_points: dict[int, np.ndarray] | None = None) -> CalibrationResult:
     angles = options.measurements != "distance"
     solved, stage = _solve_graph("one-shot joint solve", log, scene, options, angles, initial_points)
-    return _finish(log, scene, solved, [stage], options, [])
+    stages, warnings = [stage], []
+    if initial_points is None:
+        solved, stages, warnings = _replace_range_points(log, scene, options, angles, solved, stages)
+    return _finish(log, scene, solved, stages, options, warnings)
+
+
+def _rms_whitened(solved: Solved) -> float:
+    whitened = solved.whitened()
+    finite = whitened[np.isfinite(whitened)]
+    return float(np.sqrt(np.mean(finite ** 2))) if finite.size else 0.0
+
+
+def _replace_range_points(log: Log, scene: Scene, options: CalibrationOptions, angles: bool, solved: Solved,
+                          stages: list[Stage]) -> tuple[Solved, list[Stage], list[str]]:
+    """Points placed by their ranges alone are only as good as the poses they were placed with: with the scene's
+    guesses a decimetre or more off, eq. (2)-(5) put them as far off, some on the wrong side of the trackers'
+    plane, and the joint solve stops in a local minimum.  While the fit is poor (whitened RMS above
+    :data:`POOR_FIT`), the points are placed again from their ranges with the last solution's poses and offsets
+    (the priors stay the scene's), and solved again, at most :data:`RANGE_RESTARTS` times; the best fit is kept.
+    """
+    if all(instrument_of(scene.tracker(t)).range_needs_angles for t in log.tracker_ids):
+        return solved, stages, []  # gimbal mirrors: their points are placed from angles, not ranges
+    complete = complete_points(log, scene)
+    if all(int(j) in complete for j in np.unique(log.point[log.point >= 0])):
+        return solved, stages, []  # every point placed by complete readings: no range placement to redo
+    best, best_rms = solved, _rms_whitened(solved)
+    first_rms, tries = best_rms, 0
+    while best_rms > POOR_FIT and tries < RANGE_RESTARTS:
+        tries += 1
+        current = calibrated_scene(scene, named_parameters(solved.model, solved.values, None, scene))
+        try:
+            points = target_points(log, current)
+        except InputError:  # the last solution's poses cannot place them: keep the best so far
+            break
+        solved, stage = _solve_graph(f"one-shot joint solve, points placed again from the ranges ({tries})", log,
+                                     scene, options, angles, points)
+        stages.append(stage)
+        rms = _rms_whitened(solved)
+        if rms < best_rms:
+            best, best_rms = solved, rms
+    if not tries:
+        return best, stages, []
+    return best, stages, [f"the first solve from the scene's guesses ended at whitened RMS {first_rms:.3g} (a local "
+                          f"minimum: the points placed by their ranges with the guessed poses); placed again from the "
+                          f"ranges with the solution's poses {tries} time{'s' if tries > 1 else ''}: RMS {best_rms:.3g}"]
 
 
 # ------------------------------------------------------------------------------------------------ two stages
