@@ -64,13 +64,17 @@ _STATE_DIM = 10  # the (empty) chain's state size, as the smoother's
 
 def supported(log: Log, scene: Scene) -> bool:
     """Whether :func:`lt_graph.graph.calibration.calibrate` takes this engine by default: a static log whose
-    trackers are all gimbal-mirror trackers with complete readings (range and both joint angles; anything else
-    goes through the GTSAM graph, which also names what is missing)."""
+    trackers are all gimbal-mirror trackers with complete readings (range and both joint angles), or all
+    range-only (a range and no angle in every row: multilateration, whose GTSAM factors this engine solves with
+    the arrowhead elimination); anything else goes through the GTSAM graph, which also names what is missing."""
     if len(log) == 0 or log.kinematic.any() or (log.point < 0).any():
         return False
-    if not all(isinstance(instrument_of(scene.tracker(t)), GimbalMirror) for t in log.tracker_ids):
+    readings = log.readings()
+    if all(isinstance(instrument_of(scene.tracker(t)), GimbalMirror) for t in log.tracker_ids):
+        return bool(np.isfinite(readings).all())
+    if any(instrument_of(scene.tracker(t)).range_needs_angles for t in log.tracker_ids):
         return False
-    return bool(np.isfinite(log.readings()).all())
+    return bool(np.isfinite(readings[:, 0]).all() and np.isnan(readings[:, 1:]).all())
 
 
 def sqrt_informations(covariances: np.ndarray) -> np.ndarray:

@@ -104,6 +104,7 @@ class Stage:
     seconds: float
     iterations: int
     error: float  # final cost of the stage's graph
+    limited: bool = False  # its last solve stopped at the iteration limit, not at a tolerance
 
 
 @dataclass(eq=False)
@@ -238,8 +239,8 @@ def _solve_graph(name: str, log: Log, scene: Scene, options: CalibrationOptions,
             placed = target_points(log, scene)
             points.update({j: placed[j] for j in missing})
     solve = _solve_batched if _engine(log, scene, options) == "batched" else _solve_gtsam
-    solved, iterations = solve(name, log, scene, options, angles, points)
-    return solved, Stage(name, time.perf_counter() - start, iterations, solved.error)
+    solved, iterations, limited = solve(name, log, scene, options, angles, points)
+    return solved, Stage(name, time.perf_counter() - start, iterations, solved.error, limited)
 
 
 def _solve_gtsam(name: str, log: Log, scene: Scene, options: CalibrationOptions, angles: bool, points):
@@ -255,7 +256,8 @@ def _solve_gtsam(name: str, log: Log, scene: Scene, options: CalibrationOptions,
     values = result.values
     return Solved(model, values, result.error, lambda: Marginals(model.graph, values),
                   lambda: whitened_residuals(model, values, log),
-                  lambda scene_: observability_of(model, values, scene_)), iterations
+                  lambda scene_: observability_of(model, values, scene_)), iterations, \
+        result.reason == "max_iterations"
 
 
 def _solve_batched(name: str, log: Log, scene: Scene, options: CalibrationOptions, angles: bool, points):
@@ -281,7 +283,8 @@ def _solve_batched(name: str, log: Log, scene: Scene, options: CalibrationOption
         return found
 
     return Solved(model, full, result.error, marginals, lambda: problem.whitened_residuals(values),
-                  lambda scene_: batched.observability(problem, values, scene_, model)), iterations
+                  lambda scene_: batched.observability(problem, values, scene_, model)), iterations, \
+        result.reason == "max_iterations"
 
 
 def _finish(log: Log, scene: Scene, solved: Solved, stages: list[Stage], options: CalibrationOptions,
@@ -302,6 +305,10 @@ def _finish(log: Log, scene: Scene, solved: Solved, stages: list[Stage], options
                               int(finite.size))
     observability = solved.observability(scene) if model.unknowns else None
     parameters, more = apply_observability(parameters, observability, scene)
+    limited = [st.name for st in stages if st.limited]
+    if limited:
+        more.append(f"not converged: {', '.join(limited)} stopped at the iteration limit ({options.max_iterations}); "
+                    "the estimates may not be the least-squares solution")
     if parameters.rms_whitened is not None and parameters.rms_whitened > POOR_FIT:
         more.append(f"poor fit: whitened residual RMS {parameters.rms_whitened:.3g} (a local minimum from the scene's "
                     "guesses, or a model that does not match the data)")

@@ -131,3 +131,21 @@ def test_calibrate_equals_an_independent_scipy_solution(seed, ranges, trackers):
             truth[p.name if v.size == 1 else f"{p.name}[{a}]"] = float(v[a])
     z = np.array([(values[n] - truth[n]) / sigmas[n] for n in reference])
     assert np.max(np.abs(z)) < 4.5, z
+
+
+def test_range_only_logs_take_the_batched_engine_and_it_equals_the_gtsam_one():
+    """The default engine of a range-only log is the batched one (the GTSAM engine stopped at its 100-iteration
+    limit 93 sigma off on 1,000 points of four trackers, where the batched one converged in 5); both give the
+    same solution where both converge."""
+    from lt_graph.graph import batched_calibration
+
+    sim = simulate(seed=3, trackers=4)
+    assert batched_calibration.supported(sim.log, sim.scene)
+    results = {engine: calibrate(sim.log, sim.scene, CalibrationOptions(progress=False, engine=engine))
+               for engine in ("batched", "gtsam")}
+    (values_b, sigmas_b), (values_g, sigmas_g) = (_named(results[e]) for e in ("batched", "gtsam"))
+    for name in values_g:
+        if name in sigmas_g and "rotation" not in name:
+            assert abs(values_b[name] - values_g[name]) < 1e-4 * sigmas_g[name], name
+            assert abs(sigmas_b[name] / sigmas_g[name] - 1.0) < 1e-6, name
+    assert not any(w.startswith("not converged") for r in results.values() for w in r.warnings)
