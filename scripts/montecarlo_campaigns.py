@@ -1,7 +1,7 @@
-"""The demo's Monte Carlo campaigns: cube, twotrackers and multibeam, N seeds each.
+"""The demo's Monte Carlo campaigns: cube, twotrackers, multibeam and multilateration, N seeds each.
 
-Runs :func:`lt_graph.montecarlo.run_campaign` for the three built-in scenarios and writes
-one ``report.html`` and ``results.json`` for all three into ``--out`` (default
+Runs :func:`lt_graph.montecarlo.run_campaign` for the built-in scenarios and writes
+one ``report.html`` and ``results.json`` for all of them into ``--out`` (default
 ``out/montecarlo``); prints the verdict table and the wall times.  The kinematic runs are
 short (``--duration-scale`` of the ~35 s cube path, default 0.15: the 3 s stand-still and
 about two edges) so that 100 runs of each take minutes; ``--scheduler ADDRESS`` sends the
@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="cube, twotrackers: the trackers' rates as a share of the scenario's (0.25: 250 Hz)")
     parser.add_argument("--points-per-plane", type=int, default=30, help="multibeam")
     parser.add_argument("--procedures", default="one-shot", help="multibeam calibration, comma-separated")
-    parser.add_argument("--scenarios", default="cube,twotrackers,multibeam")
+    parser.add_argument("--scenarios", default="cube,twotrackers,multibeam,multilateration")
     parser.add_argument("--first-seed", type=int, default=1000)
     parser.add_argument("--save", default=None, help="also pickle the campaigns here (to re-render with --load)")
     parser.add_argument("--summary", action="store_true", help="also write summary.json (no per-run arrays)")
@@ -50,7 +50,8 @@ def main(argv: list[str] | None = None) -> int:
                "twotrackers": {"duration_scale": args.twotrackers_duration_scale or args.duration_scale,
                                "rate_scale": args.rate_scale},
                "multibeam": {"points_per_plane": args.points_per_plane,
-                             "procedures": [p for p in args.procedures.split(",") if p]}}
+                             "procedures": [p for p in args.procedures.split(",") if p]},
+               "multilateration": {}}
     campaigns = []
     start = time.perf_counter()
     if args.load:

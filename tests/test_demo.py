@@ -105,17 +105,21 @@ def test_demo_calibration_one_shot_against_two_stage(demo):
 
 
 def test_demo_zhuang_figures_7_and_8(demo):
-    """Issue [6/8]: the reduced fig. 7/8 study in the demo (6, 12, 20 points per plane, seed 0).
-
-    Measured (scripts/zhuang_simulation.py, 3 seeds, 4-30 points per plane): the paper's two-stage
-    procedure does not give angle-and-distance an order of magnitude over distance-only here (ratio
-    0.27-1.7); the one-shot joint solve is 2.3-6.2x better than distance-only; only the distance-only
-    stage 2 has condition numbers in the paper's 10^3-10^4.
-    """
+    """Issues [6/8] and [5/5]: the reduced fig. 7/8 study in the demo (6, 12, 20 points per plane, seed 0), with
+    the paper's ideal distance-only model (docs/zhuang.md has the 3-seed study and its ratios)."""
     _, numbers = demo
     zhuang = numbers["zhuang"]
     assert min(zhuang["one_shot_mean_ratio"]) > 1.5
     assert all(zhuang["two-stage/distance"]["in_paper_band"])
+    path, _ = demo
+    assert "ideal" in path.read_text() and "order of magnitude" in path.read_text()
+
+
+def test_demo_range_only_section(demo):
+    """Issue [5/5]: the range-only set-ups (3 and 4 trackers) calibrated in the demo, the points' sigmas shown."""
+    path, numbers = demo
+    assert "range-only uncertainty" in path.read_text()
+    assert numbers["range_only"]
 
 
 def test_demo_montecarlo_summary(demo):
@@ -131,6 +135,7 @@ def test_demo_montecarlo_summary(demo):
     assert kf and all(v["verdict"] == "conservative" for v in kf)
     calibration = [v for k, v in campaigns.items() if k[1] == "calibrate:one-shot"]
     assert calibration and all(v["runs"] >= 100 and v["verdict"] == "consistent" for v in calibration)
+    assert {v["scenario"] for v in calibration} == {"multibeam", "multilateration"}
 
 
 def test_demo_imports_and_smooths_the_real_t_probe_stream(demo):
