@@ -1,7 +1,7 @@
 """Range-only spherical trackers (interferometers) on points of three known planes: the classic multilateration
 set-up (Zhuang et al. section 3.2, Theorem 4), through ``calibrate`` and ``observability``.
 
-The set-up is simulated here: three relative-range trackers not on one line (T1 the reference; T2, T3 placed by
+The set-up is ``lt-graph simulate multilateration`` (:mod:`lt_graph.sim.multilateration`): three relative-range trackers not on one line (T1 the reference; T2, T3 placed by
 5 mm priors), every beam-length offset estimated (1 mm priors), three known planes with several points each,
 1 um range noise, 5 um plane roughness.  The scene states no angle sigmas (the log holds no angle).  The trackers
 stand about 0.1-0.3 m above z = 0 and every point lies below them, so the mirror root of each point (through the
@@ -22,68 +22,31 @@ from lt_graph.graph.calibration import CalibrationOptions, calibrate, target_poi
 from lt_graph.graph.initial_points import range_points
 from lt_graph.graph.marginals import Marginals
 from lt_graph.io.inputs import read_inputs
-from lt_graph.io.log import Log, read_log, write_log
+from lt_graph.io.log import Log, read_log
 from lt_graph.io.scene import read_scene
+from lt_graph.sim import multilateration, write_simulation
 
-TRACKERS = (("T1", (0.0, 0.0, 0.0), 2.0001), ("T2", (2.2, 0.1, 0.15), 1.5), ("T3", (0.2, 2.4, 0.3), 0.8))
-PLANES = (  # id, normal, offset, the patch (two free coordinates' ranges)
-    ("P1", (1.0, 0.0, 0.0), 3.0, ((0.5, 2.5), (-1.2, -0.3))),
-    ("P2", (0.0, 1.0, 0.0), 3.2, ((0.3, 2.3), (-1.2, -0.3))),
-    ("P3", (0.0, 0.0, 1.0), -1.5, ((0.5, 2.5), (0.5, 2.5))),
-)
-SIGMA_RANGE_M = 1e-6
-ROUGHNESS_M = 5e-6
-POSITION_SIGMA_M = 5e-3
-OFFSET_SIGMA_M = 1e-3
-FREE_POINTS = np.array([[1.0, 1.0, -0.8], [1.8, 0.7, -1.0]])  # on no plane
+TRACKERS = multilateration.TRACKERS[:3]  # id, centre, true beam-length offset
+SIGMA_RANGE_M = multilateration.SIGMA_RANGE_M
+POSITION_SIGMA_M = multilateration.PRIOR_POSITION_M
+OFFSET_SIGMA_M = multilateration.PRIOR_OFFSET_M
 
 
 def simulate(out: Path, *, seed: int = 0, per_plane: int = 8, free_points: bool = True,
              trackers=TRACKERS, estimate_rotation: bool = False) -> dict[str, np.ndarray]:
-    """Write ``log.csv`` (ranges only) and ``scene.toml`` (guesses: truth plus a draw from each prior) into ``out``;
-    the true points by id."""
-    rng = np.random.default_rng(seed)
-    points, plane = [], []
-    for k, (pid, normal, offset, (u, v)) in enumerate(PLANES):
-        s, t = rng.uniform(*u, per_plane), rng.uniform(*v, per_plane)
-        fixed = np.full(per_plane, offset)
-        p = {"P1": (fixed, s, t), "P2": (s, fixed, t), "P3": (s, t, fixed)}[pid]
-        points.append(np.column_stack(p) + np.outer(rng.normal(0.0, ROUGHNESS_M, per_plane), normal))
-        plane += [k] * per_plane
-    if free_points:
-        points.append(FREE_POINTS)
-        plane += [-1] * len(FREE_POINTS)
-    points, plane = np.vstack(points), np.array(plane)
-    m = len(points)
-    cols = {k: [] for k in ("time", "tracker", "range", "point", "plane")}
-    for i, (_, centre, offset) in enumerate(trackers):
-        reading = np.linalg.norm(points - np.array(centre), axis=1) - offset + rng.normal(0.0, SIGMA_RANGE_M, m)
-        cols["time"].append(np.arange(m, dtype=float))
-        cols["tracker"].append(np.full(m, i))
-        cols["range"].append(reading)
-        cols["point"].append(np.arange(m))
-        cols["plane"].append(plane)
-    cat = {k: np.concatenate(v) for k, v in cols.items()}
-    ids = tuple(f"Q{j:02d}" for j in range(m))
-    log = Log(cat["time"], cat["tracker"], tuple(t[0] for t in trackers), range_m=cat["range"], point=cat["point"],
-              point_ids=ids, plane=cat["plane"], plane_ids=tuple(p[0] for p in PLANES))
-    out.mkdir(parents=True, exist_ok=True)
-    write_log(out / "log.csv", log)
-    text = ['format = "lt-graph scene v1"']
-    for i, (tid, centre, offset) in enumerate(trackers):
-        guess = np.array(centre) + (0.0 if i == 0 else rng.normal(0.0, POSITION_SIGMA_M, 3))
-        text += ["", "[[trackers]]", f'id = "{tid}"', 'model = "spherical"', 'range = "relative"',
-                 f"position_m = [{', '.join(repr(float(x)) for x in guess)}]", "rotation_rpy_deg = [0.0, 0.0, 0.0]"]
-        text += ["reference = true"] if i == 0 else [f"position_sigma_m = {POSITION_SIGMA_M}"]
-        if estimate_rotation and i:
-            text.append("rotation_sigma_deg = 1.0")
-        text += [f"range_offset_m = {offset + rng.normal(0.0, OFFSET_SIGMA_M)!r}",
-                 f"range_offset_sigma_m = {OFFSET_SIGMA_M}", f"sigma_range_m = {SIGMA_RANGE_M}"]
-    for pid, normal, offset, _ in PLANES:
-        text += ["", "[[planes]]", f'id = "{pid}"', f"normal = [{', '.join(repr(float(x)) for x in normal)}]",
-                 f"offset_m = {offset!r}", f"roughness_m = {ROUGHNESS_M}"]
-    (out / "scene.toml").write_text("\n".join(text) + "\n")
-    return dict(zip(ids, points))
+    """``lt-graph simulate multilateration`` into ``out`` (its points renamed Q00, Q01, ..., in order; with
+    ``estimate_rotation`` T2's and T3's rotations estimated too, 1 degree priors); the true points by id."""
+    from dataclasses import replace
+
+    sim = multilateration.simulate(seed=seed, points_per_plane=per_plane, trackers=len(trackers),
+                                   free_points=2 if free_points else 0)
+    ids = tuple(f"Q{j:02d}" for j in range(len(sim.log.point_ids)))
+    scene = sim.scene
+    if estimate_rotation:
+        scene = replace(scene, trackers=tuple(t if t.reference else replace(t, rotation_sigma_rad=np.radians(1.0))
+                                              for t in scene.trackers))
+    write_simulation(out, replace(sim, log=replace(sim.log, point_ids=ids), scene=scene))
+    return dict(zip(ids, sim.truth.position_m))
 
 
 def _run(argv, capsys):
@@ -108,7 +71,7 @@ def setup(tmp_path_factory):
 
 def test_initial_points_come_from_the_ranges_and_the_right_root(setup):
     """Multilateration (eq. 2-5) with the scene's guesses: within the guesses' reach (5 mm poses, 1 mm offsets),
-    on the right side of the trackers' plane.  Measured (seed 0): 3.2 .. 33 mm off; the mirror roots 1.3 .. 3.7 m."""
+    on the right side of the trackers' plane."""
     folder, truth = setup
     inputs = read_inputs(folder / "log.csv", folder / "scene.toml")
     assert inputs.scene.tracker("T2").sigma_azimuth_rad is None  # defect A: no angle sigma for range-only trackers
@@ -164,10 +127,8 @@ def test_without_any_plane_or_angle_the_larger_z_root_is_taken(tmp_path):
 def test_calibrate_cli_and_library_recover_the_offsets_positions_and_points(setup, tmp_path, capsys):
     """Theorem 4's set-up: T2, T3 positions and the three beam-length offsets from ranges on three known planes.
 
-    Measured (seed 0): the 9 components' errors -2.7 .. 2.1 sigma, offset sigmas 17 .. 64 um (prior 1 mm), the
-    26 points' NEES 5.7 on average (their errors share the parameters' ~2 sigma errors), at most 11.5; over seeds
-    0-19: z RMS 0.94 (max 3.1 of 180), points' NEES 2.3 on average (3 expected), max 11.5 of 520; rank 9 of 9.
-    """
+    The points' NEES bound is loose: their errors share the parameters' errors (docs/multilateration.md has the
+    Monte Carlo campaign that tests the parameters' covariance over 100 seeds)."""
     folder, truth = setup
     out = tmp_path / "out"
     code, stdout, err = _run(["calibrate", folder / "log.csv", "--scene", folder / "scene.toml", "--out", out], capsys)
