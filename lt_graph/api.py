@@ -331,7 +331,6 @@ def calibrate(log: Log, scene: Scene, *, procedure: str = "one-shot", measuremen
     sigmas; the Student-t and the time-stamp term are the kinematic smoother's).
     """
     from .graph.calibration import CalibrationOptions, calibrate as calibrate_graph
-    from .graph.range_geometry import range_findings
     from .graph.smoother import SmootherOptions
 
     _require_static(log)
@@ -343,19 +342,13 @@ def calibrate(log: Log, scene: Scene, *, procedure: str = "one-shot", measuremen
     if model is not None:
         log = model.with_reading_sigmas(log, scene)
     result = calibrate_graph(log, scene, options)
-    findings = range_findings(log, scene)
-    if findings:  # why the set-up has its null space (range-only set-ups): with the warnings, in parameters.json too
-        result.warnings = list(result.warnings) + [f for f in findings if f not in result.warnings]
-        p = result.parameters
-        result.parameters = ParameterSet(p.parameters, p.rms_whitened, p.residual_count,
-                                         {**p.extra, "warnings": list(p.extra.get("warnings", ())) + list(findings)})
     parameters = result.parameters
     if estimate is not None:
         parameters = ParameterSet(tuple(parameters.parameters) + tuple(estimate.parameters), parameters.rms_whitened,
                                   parameters.residual_count, {**parameters.extra, "noise": estimate.to_json()})
         result.parameters = parameters
     return Result(None, parameters, tuple(result.warnings) + tuple(estimate.notes if estimate else ()),
-                  ObservabilityResult.of(result.observability, findings), result, log, scene, kind="calibrate",
+                  ObservabilityResult.of(result.observability, result.findings), result, log, scene, kind="calibrate",
                   options=options,
                   noise_estimate=estimate)
 

@@ -38,7 +38,7 @@ Two procedures (``CalibrationOptions.procedure``):
 each tracker's gimbal-mirror readings evaluated at once (:mod:`lt_graph.graph.batched_calibration`), the same
 Levenberg-Marquardt steps, marginals and observability from the points-and-border elimination; ``auto``
 (default) takes ``batched`` where it applies (a static log of gimbal-mirror trackers with complete readings,
-:func:`lt_graph.graph.batched_calibration.supported`).  A test holds the two engines' parameters, sigmas and
+or of range-only trackers with a range in every row: :func:`lt_graph.graph.batched_calibration.supported`).  A test holds the two engines' parameters, sigmas and
 points equal to 1e-8 of a sigma where both stop on the same step (``relative_error_tol`` 1e-9 on
 ``datasets/multibeam``) and to 1e-6 at the defaults on small set-ups; at the default 1e-10 the last steps reach
 the cost's rounding, and whether one more step of ~1e-6 sigma is taken is decided by rounding (measured 1.3e-6
@@ -72,6 +72,7 @@ from .model_observability import observability_of
 from .naming import named_covariance, named_parameters
 from .observability import Observability
 from .initial_points import complete_points, range_points
+from .range_geometry import range_findings
 from .smoother import whitened_residuals
 from .solver import SolverParams, SolverResult, optimize
 from .stack import with_large_stack
@@ -82,6 +83,7 @@ __all__ = ["CalibrationOptions", "CalibrationResult", "calibrate", "PROCEDURES",
 PROCEDURES = ("one-shot", "two-stage")
 POOR_FIT = 3.0  # whitened residual RMS above which the result is flagged
 RANGE_RESTARTS = 6  # _replace_range_points: solves from points placed again by their ranges
+SAME_MINIMUM = 1e-3  # _replace_range_points: solves whose whitened RMS agree to this share ended in one minimum
 MEASUREMENTS = ("angles-and-distance", "distance")
 ENGINES = ("auto", "batched", "gtsam")
 
@@ -120,6 +122,9 @@ class CalibrationResult:
     stages: list[Stage] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     scene: Scene | None = None  # the scene with the calibrated values (for verification)
+    #: why a range-only set-up has its null space (:func:`lt_graph.graph.range_geometry.range_findings`; also
+    #: among the warnings)
+    findings: tuple[str, ...] = ()
 
     @property
     def seconds(self) -> float:
@@ -312,10 +317,16 @@ def _finish(log: Log, scene: Scene, solved: Solved, stages: list[Stage], options
     if parameters.rms_whitened is not None and parameters.rms_whitened > POOR_FIT:
         more.append(f"poor fit: whitened residual RMS {parameters.rms_whitened:.3g} (a local minimum from the scene's "
                     "guesses, or a model that does not match the data)")
+    findings = range_findings(log, scene)  # why a range-only set-up has its null space
+    more += [f for f in findings if f not in more]
+    warnings = list(warnings) + [w for w in more if w not in warnings]
+    if warnings:  # every warning in parameters.json too, once
+        parameters = ParameterSet(parameters.parameters, parameters.rms_whitened, parameters.residual_count,
+                                  {**parameters.extra, "warnings": warnings})
     points = {j: np.asarray(values.atPoint3(key), float) for j, key in model.point_keys.items()}
     stages = stages + [Stage("marginals and observability", time.perf_counter() - start, 0, 0.0)]
     return CalibrationResult(parameters, observability, model, values, whitened, points, names, covariance, stages,
-                             warnings + more, calibrated_scene(scene, parameters))
+                             warnings, calibrated_scene(scene, parameters), findings)
 
 
 def _one_shot(log: Log, scene: Scene, options: CalibrationOptions,
@@ -339,8 +350,13 @@ def _replace_range_points(log: Log, scene: Scene, options: CalibrationOptions, a
     """Points placed by their ranges alone are only as good as the poses they were placed with: with the scene's
     guesses a decimetre or more off, eq. (2)-(5) put them as far off, some on the wrong side of the trackers'
     plane, and the joint solve stops in a local minimum.  While the fit is poor (whitened RMS above
-    :data:`POOR_FIT`), the points are placed again from their ranges with the last solution's poses and offsets
-    (the priors stay the scene's), and solved again, at most :data:`RANGE_RESTARTS` times; the best fit is kept.
+    :data:`POOR_FIT`), the points are placed again from their ranges with the last solution's poses and offsets,
+    and solved again (the poses' starts and priors stay the scene's: only the points' starts change), at most
+    :data:`RANGE_RESTARTS` times.  The last solution, not the best, seeds the next placement: a worse minimum's
+    poses place the points elsewhere again, a walk between minima.  It stops when a solve ends where an earlier
+    one did (its RMS within :data:`SAME_MINIMUM` of one seen): a poor fit that placing the points again leads
+    back to is no local minimum of their starts (understated noise, or a model that does not match).  The best
+    fit is kept.
     """
     if all(instrument_of(scene.tracker(t)).range_needs_angles for t in log.tracker_ids):
         return solved, stages, []  # gimbal mirrors: their points are placed from angles, not ranges
@@ -348,25 +364,33 @@ def _replace_range_points(log: Log, scene: Scene, options: CalibrationOptions, a
     if all(int(j) in complete for j in np.unique(log.point[log.point >= 0])):
         return solved, stages, []  # every point placed by complete readings: no range placement to redo
     best, best_rms = solved, _rms_whitened(solved)
-    first_rms, tries = best_rms, 0
-    while best_rms > POOR_FIT and tries < RANGE_RESTARTS:
-        tries += 1
+    first_rms, solves, seen = best_rms, 0, [best_rms]
+    while best_rms > POOR_FIT and solves < RANGE_RESTARTS:
         current = calibrated_scene(scene, named_parameters(solved.model, solved.values, None, scene))
         try:
             points = target_points(log, current)
-        except InputError:  # the last solution's poses cannot place them: keep the best so far
+        except InputError:  # the last solution's poses cannot place them: keep the best
             break
-        solved, stage = _solve_graph(f"one-shot joint solve, points placed again from the ranges ({tries})", log,
+        solves += 1
+        solved, stage = _solve_graph(f"one-shot joint solve, points placed again from the ranges ({solves})", log,
                                      scene, options, angles, points)
         stages.append(stage)
         rms = _rms_whitened(solved)
         if rms < best_rms:
             best, best_rms = solved, rms
-    if not tries:
+        if any(abs(rms - r) <= SAME_MINIMUM * r for r in seen):
+            break
+        seen.append(rms)
+    if not solves:
         return best, stages, []
-    return best, stages, [f"the first solve from the scene's guesses ended at whitened RMS {first_rms:.3g} (a local "
-                          f"minimum: the points placed by their ranges with the guessed poses); placed again from the "
-                          f"ranges with the solution's poses {tries} time{'s' if tries > 1 else ''}: RMS {best_rms:.3g}"]
+    again = f"placed again from the ranges with the solution's poses {solves} time{'s' if solves > 1 else ''}"
+    if best_rms <= POOR_FIT:
+        text = (f"the first solve from the scene's guesses ended at whitened RMS {first_rms:.3g}, a local minimum: "
+                f"the points placed by their ranges with the guessed poses; {again}: RMS {best_rms:.3g}")
+    else:
+        text = (f"the first solve ended at whitened RMS {first_rms:.3g}; the points {again}: RMS {best_rms:.3g}, "
+                "still poor, so not (only) a local minimum of the points' starts")
+    return best, stages, [text]
 
 
 # ------------------------------------------------------------------------------------------------ two stages

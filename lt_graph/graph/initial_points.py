@@ -173,7 +173,7 @@ def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = 
         lengths = sums[np.ix_(group, ks)] / counts[np.ix_(group, ks)]
         try:
             mean, normal, extent = centres_plane(centres)
-            if _off_line(centres) <= COLLINEAR_EXTENT * extent[0]:
+            if extent[1] <= COLLINEAR_EXTENT * extent[0]:
                 raise ValueError("collinear: the circle's turn is not determined")
             first, second = multilaterate(centres, lengths)
         except ValueError:
@@ -186,14 +186,10 @@ def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = 
                              "about that line without changing a range (Zhuang Theorem 1); add a tracker off the "
                              "line", line_of(j0)) from None
         sigma = float(np.sqrt(np.sum(sigma_all[ks] ** 2)))
-        chosen, rule = _choose_roots(log, scene, group, first, second, mean, normal, sigma, placed_points)
-        # rule 0: where only one of the two roots fits the ranges (centres off one plane), the ranges decide
-        other = np.where(np.all(chosen == first, axis=1)[:, None], second, first)
         worst = lambda p: np.abs(sphere_residuals(p, centres, lengths)).max(axis=1)  # noqa: E731
-        fits, other_fits = worst(chosen) <= INCONSISTENT_SIGMAS * sigma, worst(other) <= INCONSISTENT_SIGMAS * sigma
-        swap = ~fits & other_fits
-        chosen[swap] = other[swap]
-        rule = ["ranges" if s else r for s, r in zip(swap, rule)]
+        fits = (worst(first) <= INCONSISTENT_SIGMAS * sigma, worst(second) <= INCONSISTENT_SIGMAS * sigma)
+        forced = np.where(fits[0] & ~fits[1], 1, np.where(fits[1] & ~fits[0], -1, 0))  # rule 0: the ranges decide
+        chosen, rule = _choose_roots(log, scene, group, first, second, mean, normal, sigma, placed_points, forced)
         if reasons is not None:
             reasons.update({int(j): r for j, r in zip(group, rule) if r})
         misfit = np.abs(sphere_residuals(chosen, centres, lengths))  # the nearest point to spheres that miss
@@ -215,30 +211,23 @@ def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = 
     return out
 
 
-def _off_line(centres: np.ndarray) -> float:
-    """The centres' largest distance from their best-fit line (m)."""
-    centred = centres - centres.mean(axis=0)
-    _, _, vt = np.linalg.svd(centred)
-    across = centred - np.outer(centred @ vt[0], vt[0])
-    return float(np.linalg.norm(across, axis=1).max())
-
-
 def _choose_roots(log: Log, scene: Scene, group: np.ndarray, first: np.ndarray, second: np.ndarray,
-                  mean: np.ndarray, normal: np.ndarray, sigma: float, placed: np.ndarray
+                  mean: np.ndarray, normal: np.ndarray, sigma: float, placed: np.ndarray, forced: np.ndarray
                   ) -> tuple[np.ndarray, list[str | None]]:
-    """One of each point's two mirror roots, by the rules of :func:`range_points` (1: its plane, 2: the side of
-    the points already placed, 3: the larger world z), and the rule that chose it (a :data:`ROOT_RULES` key;
-    None where the two roots are one)."""
+    """One of each point's two mirror roots, by the rules of :func:`range_points` (0: ``forced`` +1 / -1, the
+    only root that fits the ranges; 1: its plane, 2: the side of the points already placed, 3: the larger world
+    z), and the rule that chose it (a :data:`ROOT_RULES` key; None where the two roots are one)."""
     side = lambda p: np.sign((p - mean) @ normal)  # noqa: E731 - +1 / -1: the side of the trackers' plane
     distinct = np.linalg.norm(first - second, axis=1) > 0
-    decided = np.zeros(len(group), bool)
-    take_first = np.ones(len(group), bool)
+    by_ranges = distinct & (forced != 0)
+    decided = by_ranges.copy()
+    take_first = np.where(by_ranges, forced > 0, True)
     plane_of = np.full(len(log.point_ids), -1)
     on_plane = (log.point >= 0) & (log.plane >= 0)
     plane_of[log.point[on_plane]] = log.plane[on_plane]  # one plane per point (read_inputs checks it)
     planes = [scene.plane(plane_id) for plane_id in log.plane_ids]
     k = plane_of[group]
-    with_plane = distinct & (k >= 0)
+    with_plane = distinct & ~by_ranges & (k >= 0)
     if with_plane.any():
         k = k[with_plane]
         normal_of = np.array([p.normal for p in planes], float)[k]
@@ -263,5 +252,6 @@ def _choose_roots(log: Log, scene: Scene, group: np.ndarray, first: np.ndarray, 
         else:
             take_first[open_] = first[open_, 2] >= second[open_, 2]
         rule = "side" if vote != 0 else "up"
-    rules = [None if not distinct[i] else "plane" if decided[i] else rule for i in range(len(group))]
+    rules = [None if not distinct[i] else "ranges" if by_ranges[i] else "plane" if decided[i] else rule
+             for i in range(len(group))]
     return np.where(take_first[:, None], first, second), rules

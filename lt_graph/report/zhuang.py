@@ -419,7 +419,8 @@ def _one(method: Method, calibration: Simulation, verification: Simulation, plan
         "rank": observability.rank if observability is not None else 0,
         "n_parameters": observability.n_parameters if observability is not None else 0,
         "seconds": seconds,
-        "stages": [{"name": s.name, "seconds": s.seconds, "iterations": s.iterations} for s in result.stages],
+        "stages": [{"name": s.name, "seconds": s.seconds, "iterations": s.iterations, "limited": s.limited}
+                   for s in result.stages],
         "rms_whitened": result.parameters.rms_whitened,
         "parameter_errors": params,
         # two-stage: stage 1's rotations and mirror parameters against the truth, in units of stage 1's sigmas
@@ -490,7 +491,6 @@ def _mean(values) -> float:
 def summary_rows(result: StudyResult) -> list[dict]:
     """Per (method, points per plane), pooled over seeds: verification max/mean/min, condition, time, parameters."""
     rows = []
-    limit = CalibrationOptions().max_iterations
     for key in result.config.methods:
         for n in result.config.points_per_plane:
             mine = [r for r in result.records if r["method"] == key and r["points_per_plane"] == n]
@@ -512,7 +512,7 @@ def summary_rows(result: StudyResult) -> list[dict]:
                 "stage_one_z_rms": float(np.sqrt(_mean([r["stage_one_z_rms"] ** 2 for r in mine]))),
                 "stage_one_z_max": _max([r["stage_one_z_max"] for r in mine]),
                 "z_rms": float(np.sqrt(_mean([r["parameter_errors"]["z_rms"] ** 2 for r in mine]))),
-                "iteration_limit_hits": int(sum(any(st["iterations"] >= limit for st in r["stages"]) for r in mine)),
+                "iteration_limit_hits": int(sum(any(st["limited"] for st in r["stages"]) for r in mine)),
                 "calibration_points_error_mean_m": float(np.mean([r["calibration_points_error_mean_m"] for r in mine])),
                 **{k: _mean([r["parameter_errors"][k] for r in mine])
                    for k in ("position_um", "rotation_urad", "range_offset_um", "mirror_center_um")},

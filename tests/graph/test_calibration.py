@@ -152,11 +152,8 @@ def test_stage_one_is_the_least_squares_solution_and_its_errors_are_its_sigmas()
     (``scipy.optimize.least_squares``, residuals in reading space, finite-difference Jacobians:
     ``_zhuang_setups.independent_stage_one``) reaches the same parameters to a small fraction of their sigmas
     with the same sigmas, the fit is at the noise (whitened RMS below 1: each point's three readings and three
-    coordinates leave only its plane constraint as redundancy), and the errors are within their sigmas.
-
-    Measured (docs/zhuang.md; multibeam seed 0, 6 points per plane, T2): parameters within 0.01 sigma of the
-    independent solve, rotation 19 urad apart (sigmas 1.0-1.8 mrad), sigmas equal to 0.1 %, whitened RMS 0.289
-    both; errors 2.2 mrad in rotation, |z| at most 2.4."""
+    coordinates leave only its plane constraint as redundancy), and the errors are within their sigmas
+    (docs/zhuang.md has the measurements)."""
     import sys
     from pathlib import Path
 
@@ -198,8 +195,7 @@ def test_stage_one_is_the_least_squares_solution_and_its_errors_are_its_sigmas()
 
 def test_stage_one_errors_are_unit_normal_in_their_sigmas_across_seeds():
     """Over the three trackers of seeds 0-3 (12 points per plane), stage 1's 252 errors / sigmas (poses, offsets,
-    mirror parameters) have an RMS near 1: the sigmas are honest and the errors are the data's.  Measured (seeds
-    0-5, docs/zhuang.md): RMS 1.00, largest |z| 2.3, whitened fit RMS 0.27-0.44."""
+    mirror parameters) have an RMS near 1: the sigmas are honest and the errors are the data's (docs/zhuang.md)."""
     scores, fits = [], []
     for seed in range(4):
         sim = simulate(seed=seed, points_per_plane=12)

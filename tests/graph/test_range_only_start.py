@@ -2,8 +2,8 @@
 solution's poses until the fit is good (calibration._replace_range_points).
 
 The tracker guesses here are 0.3 m off (the prior says so: position_sigma_m = 0.3).  From them eq. (2)-(5) place
-the points decimetres off and the first joint solve stops in a local minimum (whitened RMS 146 and 123 for these
-seeds); the points placed again with that solution's poses lead to the truth.
+the points decimetres off and the first joint solve stops in a local minimum; the points placed again with that
+solution's poses lead to the truth (docs/multilateration.md has the measurements).
 """
 
 from __future__ import annotations
@@ -46,3 +46,28 @@ def test_the_first_solve_alone_is_the_local_minimum():
     sim, scene = _far(1, 0.3)
     stuck = calibrate(sim.log, scene, CalibrationOptions(progress=False), initial_points=target_points(sim.log, scene))
     assert stuck.parameters.rms_whitened > 10 * POOR_FIT
+
+
+def test_a_poor_fit_that_restarts_do_not_mend_stops_after_one_and_says_so():
+    """The range noise and the plane roughness understated tenfold (four trackers: the ranges are redundant):
+    the fit is poor wherever the points start, so one restart shows it is no local minimum, and the loop stops."""
+    sim = simulate(seed=2, trackers=4)
+    scene = replace(sim.scene, trackers=tuple(replace(t, sigma_range_m=t.sigma_range_m / 10)
+                                              for t in sim.scene.trackers),
+                    planes=tuple(replace(p, roughness_m=p.roughness_m / 10) for p in sim.scene.planes))
+    result = calibrate(sim.log, scene, CalibrationOptions(progress=False))
+    assert result.parameters.rms_whitened > POOR_FIT
+    assert len(result.stages) == 3  # the first solve, one restart, the marginals
+    text = next(w for w in result.warnings if "placed again" in w)
+    assert "still poor" in text and "a local minimum:" not in text
+    assert any(w.startswith("poor fit") for w in result.warnings)
+
+
+def test_warnings_reach_parameters_json_whatever_the_observability_says():
+    """An iteration limit's warning (and any other) is in ``parameters.extra['warnings']``, not only in the result."""
+    sim = simulate(seed=0)
+    result = calibrate(sim.log, sim.scene, CalibrationOptions(progress=False, max_iterations=1))
+    assert any(w.startswith("not converged") for w in result.warnings)
+    assert result.parameters.extra["warnings"] == result.warnings
+    settled = calibrate(sim.log, sim.scene, CalibrationOptions(progress=False))
+    assert not any(w.startswith("not converged") for w in settled.warnings)

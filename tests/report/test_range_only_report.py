@@ -77,8 +77,7 @@ def gimbal():
 
 
 def test_range_only_point_covariances_equal_for_both_engines_and_the_dense_inverse(range_only):
-    """Measured (seed 0): engines 3e-12 apart; against the SVD of the dense Jacobian ~1e-11; against
-    gtsam.Marginals (Cholesky, a 1e-9 rad prior on the held rotations) 2e-11 (gtsam engine) and 1.6e-10."""
+    """Both engines' point covariances against each other, the SVD of the dense Jacobian and gtsam.Marginals."""
     _, results = range_only
     assert type(results["batched"].model).__name__ == "DeferredCalibrationGraph"
     found = {engine: point_covariances(r) for engine, r in results.items()}
@@ -95,8 +94,8 @@ def test_range_only_point_covariances_equal_for_both_engines_and_the_dense_inver
 
 def test_gimbal_mirror_point_covariances_on_the_batched_and_gtsam_engines(gimbal):
     """Where "auto" takes the batched engine: each engine's covariances equal its graph's dense inverse to
-    1e-9; the two engines agree to 1e-7 (measured 6.7e-9: the noise pass evaluates the readings' noise at each
-    engine's own solution, 1.4e-6 sigma apart; their parameter sigmas differ by 1.3e-6 relative)."""
+    1e-9; the two engines agree to 1e-7 (the noise pass evaluates the readings' noise at each engine's own
+    solution, which differ by about 1e-6 sigma)."""
     _, results = gimbal
     assert type(results["auto"].model).__name__ == "DeferredCalibrationGraph"
     found = {engine: point_covariances(r) for engine, r in results.items()}
@@ -196,8 +195,7 @@ def test_section_figures_and_numbers_agree_with_the_covariances(range_only):
 
 
 def test_demo_section_calibrates_three_and_four_trackers():
-    """Measured: 2.3 s for both set-ups (the 4-tracker one 0.06 s); z RMS 1.28 (3 trackers, 9 components) and
-    1.64 (4 trackers, 13); points' sigma_max medians 42 um and 7 um."""
+    """The demo's range-only section: both set-ups calibrated, their numbers returned."""
     report = Report("demo")
     numbers = range_only_demo_section(report)
     assert sorted(numbers) == ["3 trackers", "4 trackers"]

@@ -1,15 +1,8 @@
 """Zhuang fig. 7 as the paper defines it: the ideal distance-only model (fixed sphere centres, distances only)
 against the angle-and-distance calibrations (lt_graph.report.zhuang, ``ideal/distance``); ``summary.json``.
 
-One seed (0, verification seed 1000, 10 points per plane), 6 and 12 points per plane, planes known; about 3 s.
-Measured when written (docs/zhuang.md has the three-seed study):
-
-* ideal trilateration with the *true* positions and offsets (the mirror terms dropped): mean 177 um, max 991 um;
-  the per-point least squares of all readings with the true parameters 7.1 um;
-* after the ideal calibration: mean 145 / 34 um (6 / 12 points per plane), condition numbers 4.5e3 / 3.1e3,
-  9 of 9 parameters identified;
-* one-shot angles and distance 19.6 / 36 um; ratio ideal / one-shot 7.4 / 0.93: no order of magnitude;
-* two-stage angles and distance 283 / 99 um (ratio 0.51 / 0.34).
+One seed (0, verification seed 1000, 10 points per plane), 6 and 12 points per plane, planes known.
+docs/zhuang.md has the measurements of the three-seed study.
 """
 
 from __future__ import annotations
