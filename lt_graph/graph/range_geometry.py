@@ -111,7 +111,8 @@ def _gauge_count(planes) -> int:
 def range_findings(log: Log, scene: Scene) -> tuple[str, ...]:
     """The sentences of the module docstring that apply to the static points only ranges place."""
     only = range_only_trackers(log, scene)
-    if len(only) < 3:
+    ranging = np.unique(log.tracker[(log.point >= 0)])
+    if len(only) < 3 or len(only) < len(ranging):  # a tracker with angles sees rotations: other counts apply
         return ()
     out: list[str] = []
     trackers = [scene.tracker(log.tracker_ids[k]) for k in only]
@@ -135,13 +136,15 @@ def range_findings(log: Log, scene: Scene) -> tuple[str, ...]:
                    "tracker (three rotations) without changing a range; only the priors of the trackers' positions "
                    "fix the frame")
     if rank == 1 or (len(planes) == 1 and planes[0].id in free_planes):
-        ids = ", ".join(p.id for p in planes)
+        held = [p.id for p in planes if p.id not in free_planes] or [p.id for p in planes]
         extra = (" and, the plane being free, its offset trades off against the beam-length offsets"
                  if len(planes) == 1 and free_planes else "")
-        out.append(f"all points on one plane ({ids}) or on parallel ones: the set-up can turn about the plane's "
-                   f"normal through the reference tracker without changing a range{extra} (Zhuang Theorem 4, "
-                   "eq. 39: a single plane cannot calibrate a multi-tracker system); add points on a plane of "
-                   "another normal")
+        where = f"all points on one plane ({held[0]})" if len(planes) == 1 else \
+            f"the known planes ({', '.join(held)}) parallel"
+        out.append(f"{where}: the set-up can turn about their normal "
+                   f"through the reference tracker without changing a range{extra} (Zhuang Theorem 4, "
+                   "eq. 39: a single plane cannot calibrate a multi-tracker system); add points on a known plane "
+                   "of another normal")
     free_points = points[plane_of[points] < 0]
     if len(free_points):
         reasons: dict[int, str] = {}
@@ -160,7 +163,7 @@ def range_findings(log: Log, scene: Scene) -> tuple[str, ...]:
     count = redundancy(log, scene)
     needed = count["point_unknowns"] + count["parameters"] - count["gauges"]
     if count["redundancy"] < 0:
-        per = _per_point_redundancy(log, points, plane_of, len(only))
+        per = _per_point_redundancy(log, points, plane_of)
         more = f"; each further point like these adds {per} equation{'s' if per != 1 else ''} more than unknowns, " \
                f"so at least {_points(math.ceil(-count['redundancy'] / per))} more are needed" if per > 0 else \
                "; points like these add no information on the trackers (as many ranges as coordinates): add " \
@@ -177,7 +180,7 @@ def _points(n: int) -> str:
     return f"{n} point{'s' if n != 1 else ''}"
 
 
-def _per_point_redundancy(log: Log, points: np.ndarray, plane_of: np.ndarray, trackers: int) -> int:
+def _per_point_redundancy(log: Log, points: np.ndarray, plane_of: np.ndarray) -> int:
     """Equations less unknowns of a typical point of the log (the median): its trackers' ranges, plus one on a
     plane, less three."""
     static = (log.point >= 0) & np.isfinite(log.range_m)
