@@ -125,6 +125,9 @@ class CalibrationResult:
     #: why a range-only set-up has its null space (:func:`lt_graph.graph.range_geometry.range_findings`; also
     #: among the warnings)
     findings: tuple[str, ...] = ()
+    #: the final graph's marginals (the batched engine's :class:`~lt_graph.graph.marginals.StructuredMarginals`
+    #: hold every point's covariance: :func:`lt_graph.graph.point_covariances.point_covariances` reads them)
+    marginals: object | None = field(default=None, repr=False)
 
     @property
     def seconds(self) -> float:
@@ -326,7 +329,7 @@ def _finish(log: Log, scene: Scene, solved: Solved, stages: list[Stage], options
     points = {j: np.asarray(values.atPoint3(key), float) for j, key in model.point_keys.items()}
     stages = stages + [Stage("marginals and observability", time.perf_counter() - start, 0, 0.0)]
     return CalibrationResult(parameters, observability, model, values, whitened, points, names, covariance, stages,
-                             warnings, calibrated_scene(scene, parameters), findings)
+                             warnings, calibrated_scene(scene, parameters), findings, marginals)
 
 
 def _one_shot(log: Log, scene: Scene, options: CalibrationOptions,

@@ -32,10 +32,19 @@ __all__ = ["point_covariances", "point_covariances_of"]
 def point_covariances(result) -> dict[int, np.ndarray]:
     """Each estimated point's (3, 3) marginal covariance, world frame, m^2, by log point index.
 
-    ``result``: a :class:`lt_graph.graph.calibration.CalibrationResult` (either engine).  Raises
-    ``ValueError`` if a factor of the graph ties two points together, is a hard constraint (a zero sigma), or a
-    point or the border is not determined (a rank-deficient elimination).
+    ``result``: a :class:`lt_graph.graph.calibration.CalibrationResult` (either engine).  The batched engine's
+    marginals already hold them (its arrowhead elimination, the same square-root steps); otherwise they are
+    computed here.  Raises ``ValueError`` if a factor of the graph ties two points together, is a hard
+    constraint (a zero sigma), or a point or the border is not determined (a rank-deficient elimination).
     """
+    from .marginals import StructuredMarginals
+
+    marginals = getattr(result, "marginals", None)
+    if isinstance(marginals, StructuredMarginals) and result.model.point_keys:
+        keys = list(result.model.point_keys.values())
+        found = marginals.position_covariances(keys)
+        found = 0.5 * (found + np.swapaxes(found, 1, 2))  # symmetric to the bit, as the QR path's
+        return {int(j): found[i] for i, j in enumerate(result.model.point_keys)}
     return point_covariances_of(result.model.graph, result.values, result.model.point_keys)
 
 
