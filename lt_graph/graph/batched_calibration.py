@@ -63,18 +63,19 @@ _STATE_DIM = 10  # the (empty) chain's state size, as the smoother's
 
 
 def supported(log: Log, scene: Scene) -> bool:
-    """Whether :func:`lt_graph.graph.calibration.calibrate` takes this engine by default: a static log whose
-    trackers are all gimbal-mirror trackers with complete readings (range and both joint angles), or all
-    range-only (a range and no angle in every row: multilateration, whose GTSAM factors this engine solves with
-    the arrowhead elimination); anything else goes through the GTSAM graph, which also names what is missing."""
+    """Whether :func:`lt_graph.graph.calibration.calibrate` takes this engine by default: every static log whose
+    gimbal-mirror rows carry complete readings (range and both joint angles; the rows of other instruments go
+    through their GTSAM factors inside the arrowhead elimination).  The GTSAM engine's multifrontal Cholesky
+    loses the problem where held components' 1e-9 priors meet micrometre readings at scale (docs/multilateration.md);
+    this engine's square-root elimination does not."""
     if len(log) == 0 or log.kinematic.any() or (log.point < 0).any():
         return False
     readings = log.readings()
-    if all(isinstance(instrument_of(scene.tracker(t)), GimbalMirror) for t in log.tracker_ids):
-        return bool(np.isfinite(readings).all())
-    if any(instrument_of(scene.tracker(t)).range_needs_angles for t in log.tracker_ids):
-        return False
-    return bool(np.isfinite(readings[:, 0]).all() and np.isnan(readings[:, 1:]).all())
+    for k, tracker_id in enumerate(log.tracker_ids):
+        if isinstance(instrument_of(scene.tracker(tracker_id)), GimbalMirror):
+            if not np.isfinite(readings[log.tracker == k]).all():
+                return False
+    return True
 
 
 def sqrt_informations(covariances: np.ndarray) -> np.ndarray:

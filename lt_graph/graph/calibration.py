@@ -37,8 +37,8 @@ Two procedures (``CalibrationOptions.procedure``):
 ``CustomFactor`` per reading) with :func:`lt_graph.graph.solver.optimize`; ``batched`` the same problem with
 each tracker's gimbal-mirror readings evaluated at once (:mod:`lt_graph.graph.batched_calibration`), the same
 Levenberg-Marquardt steps, marginals and observability from the points-and-border elimination; ``auto``
-(default) takes ``batched`` where it applies (a static log of gimbal-mirror trackers with complete readings,
-or of range-only trackers with a range in every row: :func:`lt_graph.graph.batched_calibration.supported`).  A test holds the two engines' parameters, sigmas and
+(default) takes ``batched`` where it applies (every static log but one with gimbal-mirror rows lacking an
+angle: :func:`lt_graph.graph.batched_calibration.supported`).  A test holds the two engines' parameters, sigmas and
 points equal to 1e-8 of a sigma where both stop on the same step (``relative_error_tol`` 1e-9 on
 ``datasets/multibeam``) and to 1e-6 at the defaults on small set-ups; at the default 1e-10 the last steps reach
 the cost's rounding, and whether one more step of ~1e-6 sigma is taken is decided by rounding (measured 1.3e-6
