@@ -226,9 +226,10 @@ def _engine(log: Log, scene: Scene, options: CalibrationOptions) -> str:
 
 
 def _solver_params(options: CalibrationOptions) -> SolverParams:
+    # um-level noise: scale-free damping; the GTSAM engine's steps by QR (held components' 1e-9 priors beside
+    # micrometre readings square to a normal matrix Cholesky cannot factor at a thousand points)
     return SolverParams(max_iterations=options.max_iterations, relative_error_tol=options.relative_error_tol,
-                        absolute_error_tol=0.0, diagonal_damping=True,
-                        lambda_upper_bound=1e12)  # um-level noise: scale-free damping
+                        absolute_error_tol=0.0, diagonal_damping=True, lambda_upper_bound=1e12, elimination="qr")
 
 
 def _solve_graph(name: str, log: Log, scene: Scene, options: CalibrationOptions, angles: bool,

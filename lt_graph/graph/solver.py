@@ -62,6 +62,10 @@ class SolverParams:
     ordering: gtsam.Ordering | None = None  # None: COLAMD of the graph, computed once
     constrained_last: Sequence[int] | None = None  # keys COLAMD must eliminate last
     hub_degree: int | None = None  # variables in more factors are hubs (default max(64, 4 sqrt(#factors)))
+    #: the dense elimination of the linear steps: "cholesky" (GTSAM's default, EliminatePreferCholesky) or "qr"
+    #: (EliminateQR on the whitened Jacobian: the condition number is not squared, so priors that hold a
+    #: component at 1e-9 next to micrometre readings keep the step; a calibration's choice)
+    elimination: str = "cholesky"
 
     def to_gtsam(self) -> gtsam.LevenbergMarquardtParams:
         """The same settings as ``gtsam.LevenbergMarquardtParams`` (for the comparison)."""
@@ -238,8 +242,13 @@ def _sqrt_hessian_diagonal(linear: gtsam.GaussianFactorGraph, dims: dict[int, in
     return out
 
 
-def _solve(system: gtsam.GaussianFactorGraph, plan: _Plan):
+def _solve(system: gtsam.GaussianFactorGraph, plan: _Plan, elimination: str = "cholesky"):
     try:
+        if elimination == "qr":
+            if plan.tail is None:
+                return system.optimize(plan.ordering, gtsam.EliminateQR)
+            bayes_net, rest = system.eliminatePartialSequential(plan.head, gtsam.EliminateQR)
+            return bayes_net.optimize(rest.optimize(plan.tail, gtsam.EliminateQR))
         if plan.tail is None:
             return system.optimize(plan.ordering)
         bayes_net, rest = system.eliminatePartialSequential(plan.head)
@@ -359,7 +368,7 @@ def optimize(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, params: S
         current = error
         linear = graph.linearize(values)
         if p.method == "gn":
-            delta = _solve(linear, plan)
+            delta = _solve(linear, plan, p.elimination)
             if delta is None:
                 raise RuntimeError("Gauss-Newton: indeterminate linear system (under-constrained variables?)")
             values = values.retract(delta)
@@ -374,7 +383,7 @@ def optimize(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, params: S
                 system = gtsam.GaussianFactorGraph()
                 system.push_back(linear)
                 system.push_back(damping.graph(lam, sqrt_diag))
-                delta = _solve(system, plan)
+                delta = _solve(system, plan, p.elimination)
                 if delta is None:
                     return None
                 old_lin = linear.error(gtsam.VectorValues.Zero(delta))
