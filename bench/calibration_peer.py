@@ -64,7 +64,8 @@ BASELINE = "``scipy.optimize.least_squares`` (TRF, analytic sparse Jacobian) on 
 
 SEED = 1
 REPEAT = 3
-PARAMS = SolverParams(max_iterations=100, relative_error_tol=1e-14, absolute_error_tol=1e-20)
+PARAMS = SolverParams(max_iterations=100, relative_error_tol=1e-14, absolute_error_tol=1e-20,
+                      elimination="qr")  # as calibrate's GTSAM engine (lt_graph.graph.calibration._solver_params)
 KEY_OF = {"point": K.point, "pose": K.pose, "offset": K.offset, "mirror": K.mirror, "plane": K.plane}
 
 

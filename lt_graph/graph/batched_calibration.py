@@ -65,9 +65,9 @@ _STATE_DIM = 10  # the (empty) chain's state size, as the smoother's
 def supported(log: Log, scene: Scene) -> bool:
     """Whether :func:`lt_graph.graph.calibration.calibrate` takes this engine by default: every static log whose
     gimbal-mirror rows carry complete readings (range and both joint angles; the rows of other instruments go
-    through their GTSAM factors inside the arrowhead elimination).  The GTSAM engine's multifrontal Cholesky
-    loses the problem where held components' 1e-9 priors meet micrometre readings at scale (docs/multilateration.md);
-    this engine's square-root elimination does not."""
+    through their GTSAM factors inside the arrowhead elimination, which is linear in the points and faster at
+    scale).  A gimbal-mirror row lacking a component goes to the GTSAM engine, whose graph names what is
+    missing."""
     if len(log) == 0 or log.kinematic.any() or (log.point < 0).any():
         return False
     readings = log.readings()

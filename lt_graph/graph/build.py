@@ -336,6 +336,11 @@ def build(log: Log, scene: Scene, initial_states: np.ndarray | None = None,
                              "its readings need both joint angles (they place the beam on the mirror, Zhuang eq. 21); "
                              "use --measurements distance to leave them out of the fit",
                              int(log.line[row]) if log.line is not None else None)
+        if setup.instrument.range_needs_angles and math.isnan(reading[0]):
+            raise InputError(log.source or "log", f"tracker {setup.tracker.id} is a {setup.instrument.name} tracker: "
+                             "its readings need the interferometer's distance as well as the joint angles (the "
+                             "model maps the three together, Zhuang eq. 9-14)",
+                             int(log.line[row]) if log.line is not None else None)
         factor = reading_factor(setup, target_key, model, reading, face_of[row], robust=robust, robust_k=robust_k,
                                 angles=angles, covariance=None if covariances is None else covariances[row])
         reading_indices.append(graph.size())

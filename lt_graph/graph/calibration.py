@@ -37,8 +37,8 @@ Two procedures (``CalibrationOptions.procedure``):
 ``CustomFactor`` per reading) with :func:`lt_graph.graph.solver.optimize`; ``batched`` the same problem with
 each tracker's gimbal-mirror readings evaluated at once (:mod:`lt_graph.graph.batched_calibration`), the same
 Levenberg-Marquardt steps, marginals and observability from the points-and-border elimination; ``auto``
-(default) takes ``batched`` where it applies (every static log but one with gimbal-mirror rows lacking an
-angle: :func:`lt_graph.graph.batched_calibration.supported`).  A test holds the two engines' parameters, sigmas and
+(default) takes ``batched`` where it applies (every static log but one with gimbal-mirror rows lacking a
+component: :func:`lt_graph.graph.batched_calibration.supported`).  A test holds the two engines' parameters, sigmas and
 points equal to 1e-8 of a sigma where both stop on the same step (``relative_error_tol`` 1e-9 on
 ``datasets/multibeam``) and to 1e-6 at the defaults on small set-ups; at the default 1e-10 the last steps reach
 the cost's rounding, and whether one more step of ~1e-6 sigma is taken is decided by rounding (measured 1.3e-6
@@ -106,7 +106,7 @@ class Stage:
     seconds: float
     iterations: int
     error: float  # final cost of the stage's graph
-    limited: bool = False  # its last solve stopped at the iteration limit, not at a tolerance
+    limited: bool = False  # its last solve stopped unconverged: at the iteration limit, or no step taken at all
 
 
 @dataclass(eq=False)
@@ -225,6 +225,11 @@ def _engine(log: Log, scene: Scene, options: CalibrationOptions) -> str:
     return options.engine
 
 
+def _unconverged(result) -> bool:
+    """A solve that stopped at the iteration limit, or took no step at all (lambda at its bound from the start)."""
+    return result.reason == "max_iterations" or (result.reason.startswith("lambda") and result.iterations == 0)
+
+
 def _solver_params(options: CalibrationOptions) -> SolverParams:
     # um-level noise: scale-free damping; the GTSAM engine's steps by QR (held components' 1e-9 priors beside
     # micrometre readings square to a normal matrix Cholesky cannot factor at a thousand points)
@@ -265,8 +270,7 @@ def _solve_gtsam(name: str, log: Log, scene: Scene, options: CalibrationOptions,
     values = result.values
     return Solved(model, values, result.error, lambda: Marginals(model.graph, values),
                   lambda: whitened_residuals(model, values, log),
-                  lambda scene_: observability_of(model, values, scene_)), iterations, \
-        result.reason == "max_iterations"
+                  lambda scene_: observability_of(model, values, scene_)), iterations, _unconverged(result)
 
 
 def _solve_batched(name: str, log: Log, scene: Scene, options: CalibrationOptions, angles: bool, points):
@@ -293,7 +297,7 @@ def _solve_batched(name: str, log: Log, scene: Scene, options: CalibrationOption
 
     return Solved(model, full, result.error, marginals, lambda: problem.whitened_residuals(values),
                   lambda scene_: batched.observability(problem, values, scene_, model)), iterations, \
-        result.reason == "max_iterations"
+        _unconverged(result)
 
 
 def _finish(log: Log, scene: Scene, solved: Solved, stages: list[Stage], options: CalibrationOptions,
@@ -316,8 +320,8 @@ def _finish(log: Log, scene: Scene, solved: Solved, stages: list[Stage], options
     parameters, more = apply_observability(parameters, observability, scene)
     limited = [st.name for st in stages if st.limited]
     if limited:
-        more.append(f"not converged: {', '.join(limited)} stopped at the iteration limit ({options.max_iterations}); "
-                    "the estimates may not be the least-squares solution")
+        more.append(f"not converged: {'; '.join(limited)} stopped at the iteration limit ({options.max_iterations}) "
+                    "or took no step; the estimates may not be the least-squares solution")
     if parameters.rms_whitened is not None and parameters.rms_whitened > POOR_FIT:
         more.append(f"poor fit: whitened residual RMS {parameters.rms_whitened:.3g} (a local minimum from the scene's "
                     "guesses, or a model that does not match the data)")
@@ -357,23 +361,29 @@ def _replace_range_points(log: Log, scene: Scene, options: CalibrationOptions, a
     :data:`POOR_FIT`), the points are placed again from their ranges with the last solution's poses and offsets,
     and solved again (the poses' starts and priors stay the scene's: only the points' starts change), at most
     :data:`RANGE_RESTARTS` times.  The last solution, not the best, seeds the next placement: a worse minimum's
-    poses place the points elsewhere again, a walk between minima.  It stops when a solve ends where an earlier
-    one did (its RMS within :data:`SAME_MINIMUM` of one seen): a poor fit that placing the points again leads
-    back to is no local minimum of their starts (understated noise, or a model that does not match).  The best
-    fit is kept.
+    poses place the points elsewhere again, a walk between minima.  It stops early when a converged solve ends
+    where an earlier converged one did (their RMS within :data:`SAME_MINIMUM`): placing the points again leads
+    back to the same poor fit, so it is no local minimum of their starts (understated noise, or a model that
+    does not match).  The best fit is kept, and only its stage keeps its "not converged" flag.
     """
     if all(instrument_of(scene.tracker(t)).range_needs_angles for t in log.tracker_ids):
         return solved, stages, []  # gimbal mirrors: their points are placed from angles, not ranges
     complete = complete_points(log, scene)
     if all(int(j) in complete for j in np.unique(log.point[log.point >= 0])):
         return solved, stages, []  # every point placed by complete readings: no range placement to redo
-    best, best_rms = solved, _rms_whitened(solved)
-    first_rms, solves, seen = best_rms, 0, [best_rms]
-    while best_rms > POOR_FIT and solves < RANGE_RESTARTS:
+    first = len(stages) - 1
+    best, best_rms, best_stage = solved, _rms_whitened(solved), first
+    first_rms, solves = best_rms, 0
+    seen = [] if stages[first].limited else [best_rms]
+    why = f"{RANGE_RESTARTS} restarts"
+    while best_rms > POOR_FIT:
+        if solves >= RANGE_RESTARTS:
+            break
         current = calibrated_scene(scene, named_parameters(solved.model, solved.values, None, scene))
         try:
             points = target_points(log, current)
         except InputError:  # the last solution's poses cannot place them: keep the best
+            why = "the last solution's poses could place the points no more"
             break
         solves += 1
         solved, stage = _solve_graph(f"one-shot joint solve, points placed again from the ranges ({solves})", log,
@@ -381,19 +391,27 @@ def _replace_range_points(log: Log, scene: Scene, options: CalibrationOptions, a
         stages.append(stage)
         rms = _rms_whitened(solved)
         if rms < best_rms:
-            best, best_rms = solved, rms
-        if any(abs(rms - r) <= SAME_MINIMUM * r for r in seen):
-            break
-        seen.append(rms)
+            best, best_rms, best_stage = solved, rms, len(stages) - 1
+        if not stage.limited:
+            if any(abs(rms - r) <= SAME_MINIMUM * r for r in seen):
+                why = "a converged solve ended where an earlier one had"
+                break
+            seen.append(rms)
     if not solves:
         return best, stages, []
+    stages[:] = [st if i == best_stage else replace(st, limited=False) for i, st in enumerate(stages)]
     again = f"placed again from the ranges with the solution's poses {solves} time{'s' if solves > 1 else ''}"
     if best_rms <= POOR_FIT:
-        text = (f"the first solve from the scene's guesses ended at whitened RMS {first_rms:.3g}, a local minimum: "
-                f"the points placed by their ranges with the guessed poses; {again}: RMS {best_rms:.3g}")
+        text = (f"the first solve from the scene's guesses ended at whitened RMS {first_rms:.3g}, away from the "
+                f"fit the data allow: the points placed by their ranges with the guessed poses; {again}: RMS "
+                f"{best_rms:.3g}")
+    elif why.startswith("a converged solve"):
+        text = (f"the first solve ended at whitened RMS {first_rms:.3g}; the points {again}: {why} (RMS "
+                f"{best_rms:.3g}), so the poor fit is not the points' starts (understated noise, or a model that "
+                "does not match)")
     else:
-        text = (f"the first solve ended at whitened RMS {first_rms:.3g}; the points {again}: RMS {best_rms:.3g}, "
-                "still poor, so not (only) a local minimum of the points' starts")
+        text = (f"the first solve ended at whitened RMS {first_rms:.3g}; the points {again}, stopped after {why}: "
+                f"RMS {best_rms:.3g}, still poor (the guesses may be too far off for the ranges to place the points)")
     return best, stages, [text]
 
 

@@ -5,7 +5,7 @@ Why (``shared/notes/gtsam-python.md`` section 1): GTSAM's C++ optimizers hand ev
 O(N^2) on a graph of N Python factors.  Here the ``Values`` is owned by Python and
 ``graph.linearize(values)`` / ``graph.error(values)`` pass that very object to the callbacks:
 no copy, linear time.  The linear algebra stays in C++ (``GaussianFactorGraph.optimize`` with
-a fixed COLAMD ordering, multifrontal Cholesky, as GTSAM's default).
+a fixed COLAMD ordering, multifrontal Cholesky as GTSAM's default, or QR: ``SolverParams.elimination``).
 
 The loop is GTSAM's ``LevenbergMarquardtOptimizer`` (4.x) step for step, with its defaults:
 
@@ -82,6 +82,8 @@ class SolverParams:
         p.setDiagonalDamping(self.diagonal_damping)
         if self.ordering is not None:
             p.setOrdering(self.ordering)
+        if self.elimination == "qr":
+            p.setLinearSolverType("MULTIFRONTAL_QR")
         return p
 
 
@@ -343,6 +345,8 @@ def optimize(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, params: S
     p = params or SolverParams()
     if p.method not in ("lm", "gn"):
         raise ValueError(f"method must be 'lm' or 'gn', got {p.method!r}")
+    if p.elimination not in ("cholesky", "qr"):
+        raise ValueError(f"elimination must be 'cholesky' or 'qr', got {p.elimination!r}")
     start = time.perf_counter()
     values = gtsam.Values(initial)  # Python-owned: callbacks get this object, no copies
     error = graph.error(values)

@@ -59,7 +59,7 @@ def test_a_poor_fit_that_restarts_do_not_mend_stops_after_one_and_says_so():
     assert result.parameters.rms_whitened > POOR_FIT
     assert len(result.stages) == 3  # the first solve, one restart, the marginals
     text = next(w for w in result.warnings if "placed again" in w)
-    assert "still poor" in text and "a local minimum:" not in text
+    assert "is not the points' starts" in text and "away from the fit" not in text
     assert any(w.startswith("poor fit") for w in result.warnings)
 
 
@@ -71,3 +71,13 @@ def test_warnings_reach_parameters_json_whatever_the_observability_says():
     assert result.parameters.extra["warnings"] == result.warnings
     settled = calibrate(sim.log, sim.scene, CalibrationOptions(progress=False))
     assert not any(w.startswith("not converged") for w in settled.warnings)
+
+
+def test_a_restart_that_reaches_the_truth_leaves_no_false_not_converged():
+    """Guesses 1 m off, seed 1: the first solve stops at the iteration limit, a restart converges to the truth; the
+    discarded solve's limit is not reported as the result's."""
+    sim, scene = _far(1, 1.0)
+    result = calibrate(sim.log, scene, CalibrationOptions(progress=False))
+    assert result.parameters.rms_whitened < POOR_FIT
+    assert not any(w.startswith("not converged") for w in result.warnings), result.warnings
+    assert any("away from the fit the data allow" in w for w in result.warnings)

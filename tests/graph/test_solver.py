@@ -264,3 +264,21 @@ def test_no_gtsam_optimizer_on_custom_factors_elsewhere():
                 if name in text and not held and not (path.name == "solver.py" and path.parent.name == "graph"):
                     offenders.append(f"{path.relative_to(root)}: {name}")
     assert offenders == []
+
+
+@pytest.mark.parametrize("hub_degree", [None, 5])
+def test_qr_elimination_takes_the_same_steps_as_gtsam_lm_with_qr(hub_degree):
+    """``elimination="qr"`` (the calibrations' choice): the same steps as GTSAM's LM with its MULTIFRONTAL_QR
+    solver, whole or through the hub split, and the same minimum as Cholesky on a well-conditioned graph."""
+    graph, initial, _ = small_graph(seed=6)
+    params = SolverParams(max_iterations=6, elimination="qr", hub_degree=hub_degree)
+    ours = optimize(graph, initial, params)
+    theirs, their_error, their_iterations = gtsam_levenberg_marquardt(graph, initial, SolverParams(
+        max_iterations=6, elimination="qr"))
+    assert ours.iterations == their_iterations == 6
+    assert ours.error == pytest.approx(their_error, rel=1e-9)
+    assert sigma_apart(graph, ours.values, theirs) < SAME_STEPS_SIGMA
+    cholesky = optimize(graph, initial, SolverParams(max_iterations=6, hub_degree=hub_degree))
+    assert sigma_apart(graph, ours.values, cholesky.values) < SAME_STEPS_SIGMA
+    with pytest.raises(ValueError, match="elimination"):
+        optimize(graph, initial, SolverParams(elimination="QR"))
