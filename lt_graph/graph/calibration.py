@@ -325,7 +325,8 @@ def _finish(log: Log, scene: Scene, solved: Solved, stages: list[Stage], options
     if parameters.rms_whitened is not None and parameters.rms_whitened > POOR_FIT:
         more.append(f"poor fit: whitened residual RMS {parameters.rms_whitened:.3g} (a local minimum from the scene's "
                     "guesses, or a model that does not match the data)")
-    findings = range_findings(log, scene)  # why a range-only set-up has its null space
+    # why a range-only set-up has its null space; the roots' reasons at the solution's poses, not the guesses'
+    findings = range_findings(log, calibrated_scene(scene, parameters))
     more += [f for f in findings if f not in more]
     warnings = list(warnings) + [w for w in more if w not in warnings]
     if warnings:  # every warning in parameters.json too, once
