@@ -8,6 +8,8 @@ common state is the CT model's 10-vector ``[x, vx, ax, y, vy, ay, z, vz, az, ome
 * ``cv`` (eq. 22-23): position and velocity propagate as CV with ``Q_cv(dt)``; the
   acceleration and turn rate, which CV does not have, are tied to zero at ``k+1``
   with ``sigma_idle`` (they act on nothing while the mode lasts);
+* ``rest``: a target standing still: CV's factor with a density of its own, ``psd["rest"]``
+  (the smoother's :func:`lt_graph.graph.smoother.rest_modes` chooses it);
 * ``ca`` (eq. 24-25): position, velocity and acceleration as CA with ``Q_ca(dt)``;
   the turn rate tied to zero;
 * ``ct`` (eq. 26-27): the full 10-state coordinated turn (nonlinear, a ``CustomFactor``
@@ -98,8 +100,8 @@ def interval_covariance(mode: str, dt: float, psd: dict, *, turn_rate_psd: float
         covariance[:6, :6] = _switch_noise(dt, psd["cv"], sigma_switch)
         covariance[6:9, 6:9] = np.eye(3) * sigma_switch**2
         covariance[9, 9] = sigma_turn_switch**2
-    elif mode == "cv":
-        covariance[:6, :6] = MODELS["cv"].process_noise(dt, psd["cv"])
+    elif mode in ("cv", "rest"):  # rest: CV's kinematics with a density of its own (a target standing still)
+        covariance[:6, :6] = MODELS["cv"].process_noise(dt, psd[mode])
         covariance[6:, 6:] = np.eye(4) * sigma_idle**2
     elif mode == "ca":
         covariance[:9, :9] = MODELS["ca"].process_noise(dt, psd["ca"])
@@ -111,7 +113,7 @@ def interval_covariance(mode: str, dt: float, psd: dict, *, turn_rate_psd: float
 
 def _linear_rows(mode: str, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """``(a_k, a_next)`` of a linear interval: its residual is ``a_k x_k + a_next x_{k+1}``."""
-    if mode in ("switch", "cv"):
+    if mode in ("switch", "cv", "rest"):
         f, rows, idle = MODELS["cv"].transition(dt), _CV_ROWS, _IDLE_CV
     elif mode == "ca":
         f, rows, idle = MODELS["ca"].transition(dt), _CA_ROWS, _IDLE_CA
@@ -122,7 +124,7 @@ def _linear_rows(mode: str, dt: float) -> tuple[np.ndarray, np.ndarray]:
 
 def interval_factor(mode: str, key_k: int, key_next: int, dt: float, psd: dict, *, turn_rate_psd: float,
                     sigma_idle: float = 1.0, sigma_switch: float = 5.0, sigma_turn_switch: float = 10.0):
-    """The factor of one interval in ``mode`` ('cv', 'ca', 'ct' or 'switch'); ``psd`` by model name."""
+    """The factor of one interval in ``mode`` ('cv', 'rest', 'ca', 'ct' or 'switch'); ``psd`` by model name."""
     dt = float(dt)
     if mode == "ct":
         return motion_factor("ct", key_k, key_next, dt, psd["ct"], turn_rate_psd=turn_rate_psd)

@@ -254,7 +254,7 @@ def starter_scene(log: Log, *, instrument: str | None = None) -> str:
 
 def smooth(log: Log, scene: Scene, *, strategy: str = "viterbi", robust: str | None = None,
            gap_epoch_s: float | None = None, progress: bool = False, segments: int | None = None,
-           scheduler=None, noise="scene", options=None) -> Result:
+           scheduler=None, noise="scene", rest_speed_m_s: float | None = None, options=None) -> Result:
     """Joint batch smoothing of the path and every unknown of the scene, with marginals.
 
     ``strategy``: how the motion modes are chosen (``viterbi`` or ``imm``); ``robust``: a robust loss
@@ -264,12 +264,16 @@ def smooth(log: Log, scene: Scene, *, strategy: str = "viterbi", robust: str | N
     segments on; ``noise``: ``"scene"`` (the scene's sigmas, the log's own per-reading noise), ``"estimate"``
     (estimated from the log first, :func:`lt_graph.graph.noise_estimation.estimate_noise`: every estimate with
     its sigma joins ``parameters``), a :class:`~lt_graph.models.noise.NoiseModel`, or the path of an earlier
-    ``parameters.json`` holding one; ``options``: a full :class:`lt_graph.graph.smoother.SmootherOptions`
+    ``parameters.json`` holding one; ``rest_speed_m_s``: stand-stills slower than this get a motion mode of
+    their own (``rest``, :func:`lt_graph.graph.smoother.rest_modes`; with ``noise="estimate"`` its density is
+    estimated as ``motion.psd.rest``); ``options``: a full :class:`lt_graph.graph.smoother.SmootherOptions`
     (the keywords above override its fields).
     """
     from .graph.smoother import SmootherOptions, smooth as smooth_graph
 
     options = replace(options or SmootherOptions(), strategy=strategy, robust=robust, gap_epoch_s=gap_epoch_s,
+                      rest_speed_m_s=rest_speed_m_s if rest_speed_m_s is not None else
+                      (options.rest_speed_m_s if options is not None else None),
                       progress=progress, segments=segments, scheduler=scheduler)
     log = resolve_readings(log, scene)
     options, estimate = _with_noise(log, scene, noise, options)
@@ -354,16 +358,18 @@ def calibrate(log: Log, scene: Scene, *, procedure: str = "one-shot", measuremen
 
 
 def validate(log: Log, scene: Scene, *, folds: int = 5, noise="scene", gap_epoch_s: float | None = None,
-             robust: str | None = None, progress: bool = False, options=None):
+             robust: str | None = None, progress: bool = False, rest_speed_m_s: float | None = None, options=None):
     """Validation without truth: K-fold held-out prediction of the readings, their NIS against chi-square
     (:mod:`lt_graph.graph.validation`).  ``noise``: as :func:`smooth`'s (``"estimate"``: once on the whole
     log, every fold with it).  Returns a :class:`~lt_graph.graph.validation.ValidationResult`: ``.statistics``
     (nis_mean, nis_median, nis_p95, dof, n, per speed band), ``.verdict``, ``.write(out_dir)``
-    (validation.json, report.html)."""
+    (validation.json, report.html); ``rest_speed_m_s``: as :func:`smooth`'s."""
     from .graph.smoother import SmootherOptions
     from .graph.validation import validate as run_validation
 
     options = replace(options or SmootherOptions(), gap_epoch_s=gap_epoch_s, robust=robust)
+    if rest_speed_m_s is not None:
+        options = replace(options, rest_speed_m_s=rest_speed_m_s)
     log = resolve_readings(log, scene)
     if not (isinstance(noise, str) and noise in ("scene", "estimate")):  # a model, or a parameters.json
         noise, _ = _noise_model(log, scene, noise, replace(options, progress=progress))

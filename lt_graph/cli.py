@@ -169,7 +169,8 @@ def _smooth(args) -> None:
 
     log, scene = api.read(args.log, args.scene)
     result = api.smooth(log, scene, strategy=args.strategy, robust=args.robust, gap_epoch_s=args.gap_epochs,
-                        progress=True, segments=args.segments, scheduler=args.scheduler, **_noise_keyword(args))
+                        progress=True, segments=args.segments, scheduler=args.scheduler,
+                        rest_speed_m_s=args.rest_speed, **_noise_keyword(args))
     _warn(result.warnings)
     out = Path(args.out)
     written = result.write(out, title=f"lt-graph smooth: {args.log}")
@@ -209,8 +210,9 @@ def _validate(args) -> None:
     if args.folds > epochs:
         raise InputError("--folds", f"{args.folds} folds of {epochs} {'epochs' if log.kinematic.any() else 'readings'}"
                          f": at most {epochs}")
+    keywords = {"rest_speed_m_s": args.rest_speed} if args.rest_speed is not None else {}
     result = _validate_call(log, scene, folds=args.folds, noise=args.noise, gap_epoch_s=args.gap_epochs,
-                            robust=args.robust, progress=True)
+                            robust=args.robust, progress=True, **keywords)
     s = result.statistics
     if s["n"]:
         print(f"lt-graph: validate: {s['n']} held-out readings (dof {s['dof']}): mean NIS {s['nis_mean']:.3f} "
@@ -308,6 +310,13 @@ def _fault_arguments(p, robust_note: str) -> None:
     p.add_argument("--gap-epochs", type=_positive_float, metavar="SECONDS",
                    help="epochs without readings at most SECONDS apart inside longer gaps (beam breaks): path.csv "
                    "then has rows, and sigmas, through them (default: none, a gap is one motion interval)")
+
+
+def _rest_argument(p) -> None:
+    p.add_argument("--rest-speed", type=_positive_float, metavar="M_S",
+                   help="stand-stills (the smoothed speed below M_S m/s for 0.2 s or more) get a motion mode of their "
+                   "own, 'rest' (CV kinematics, its own density: motion.psd.rest, estimated with --noise estimate); "
+                   "default: none")
 
 
 def _noise_argument(p) -> None:
@@ -452,6 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS", help="run the segments on this dask.distributed scheduler "
                    "(default: 2 segments per worker thread unless --segments)")
     _noise_argument(p)
+    _rest_argument(p)
     p.set_defaults(run=_smooth)
 
     p = commands.add_parser("calibrate", help="static / multi-beam self-calibration: parameters.json, "
@@ -485,6 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--folds", type=_fold_count, default=5, metavar="K",
                    help="the number of folds, at least 2 and at most the log's epochs (default 5)")
     _noise_argument(p)
+    _rest_argument(p)
     _fault_arguments(p, " in every fold")
     p.set_defaults(run=_validate)
 

@@ -59,7 +59,7 @@ __all__ = ["NoiseEstimate", "estimate_noise", "HEAVY_TAIL_LR", "reading_statisti
 HEAVY_TAIL_LR = 10.0
 #: the Student-t's dof searched in [MIN_DOF, MAX_DOF] (below 2.5 the covariance is barely finite)
 MIN_DOF, MAX_DOF = 2.5, 200.0
-PSD_ROWS = {"cv": 6, "ca": 9, "ct": 9}
+PSD_ROWS = {"cv": 6, "ca": 9, "ct": 9, "rest": 6}
 #: readings the estimation works on; a longer log is estimated on its middle stretch of this many (the noise
 #: parameters' sigmas at this size are a few per mille: more readings buy no accuracy that matters, only time)
 ESTIMATION_READINGS = 200_000

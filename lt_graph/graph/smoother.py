@@ -100,6 +100,12 @@ class SmootherOptions:
     turn_rate_psd: float = 25.0
     sigma_idle: float = 1.0
     sigma_switch: float = 5.0
+    # a target standing still: intervals of a run at least rest_dwell_s long whose smoothed speed stays below
+    # rest_speed_m_s get the "rest" mode (CV's kinematics, density psd["rest"], by default rest_psd_scale of CV's);
+    # None: no rest mode
+    rest_speed_m_s: float | None = None
+    rest_dwell_s: float = 0.2
+    rest_psd_scale: float = 1e-4
     max_iterations: int = 30
     gap_epoch_s: float | None = None  # epochs (path rows) at most this far apart inside longer gaps
     # epochs at these times too, read or not (held-out readings' times, lt_graph.graph.validation): the motion
@@ -285,6 +291,7 @@ def motion_settings(scene: Scene, options: SmootherOptions) -> MotionSettings | 
         psd.update(noise.psd)
         for name in MODE_NAMES:
             psd.setdefault(name, psd.get("ca", 1.0))
+        psd.setdefault("rest", psd["cv"] * options.rest_psd_scale)
         psd.update(options.psd or {})
         return MotionSettings(psd, options.turn_rate_psd, options.sigma_idle, options.sigma_switch)
     for name in MODE_NAMES:
@@ -295,6 +302,7 @@ def motion_settings(scene: Scene, options: SmootherOptions) -> MotionSettings | 
     # at CA's it holds (figures: docs/history.md).
     psd["ca"] = max(psd["ca"], options.jerk_psd_floor)
     psd["ct"] = max(psd["ct"], psd["ca"])
+    psd.setdefault("rest", psd["cv"] * options.rest_psd_scale)
     psd.update(options.psd or {})
     return MotionSettings(psd, options.turn_rate_psd, options.sigma_idle, options.sigma_switch)
 
@@ -328,7 +336,43 @@ def reestimated_modes(states: np.ndarray, times: np.ndarray, motion: MotionSetti
     if options.gap_epoch_s is not None:
         modes = gap_modes(modes, observed_epochs(log, options.gap_epoch_s, options.extra_epoch_times)[1],
                           scene.motion.models)
+    if options.rest_speed_m_s is not None:
+        modes = rest_modes(modes, states, times, options.rest_speed_m_s, options.rest_dwell_s)
     return modes
+
+
+def rest_modes(modes: list[str], states: np.ndarray, times: np.ndarray, speed_m_s: float, dwell_s: float
+               ) -> list[str]:
+    """``modes`` with every interval of a run at least ``dwell_s`` long whose smoothed speed (both ends) stays
+    below ``speed_m_s`` in the "rest" mode."""
+    speed = np.linalg.norm(states[:, MODELS["ct"].velocity_index], axis=1)
+    still = (speed[:-1] < speed_m_s) & (speed[1:] < speed_m_s)
+    n = len(still)
+    # a blip of speed inside a stand-still (the smoothed speed's noise) shorter than half the dwell is still
+    k = 0
+    while k < n:
+        if still[k]:
+            k += 1
+            continue
+        j = k
+        while j + 1 < n and not still[j + 1]:
+            j += 1
+        if k > 0 and j + 1 < n and times[j + 1] - times[k] < 0.5 * dwell_s:
+            still[k:j + 1] = True
+        k = j + 1
+    out = list(modes)
+    k = 0
+    while k < n:
+        if not still[k]:
+            k += 1
+            continue
+        j = k
+        while j + 1 < n and still[j + 1]:
+            j += 1
+        if times[j + 1] - times[k] >= dwell_s:
+            out[k:j + 1] = ["rest"] * (j + 1 - k)
+        k = j + 1
+    return out
 
 
 @njit(cache=True)

@@ -193,7 +193,7 @@ def noise_model_from_parameters(parameters, scene: Scene) -> NoiseModel | None:
         trackers[tracker.id] = TrackerNoise(floor, per_metre, float(values.get(time_key, 0.0)))
         if f"{tracker.id}.noise_dof" in values:
             dof = float(values[f"{tracker.id}.noise_dof"])
-    psd = {m: float(values[f"motion.psd.{m}"]) for m in ("cv", "ca", "ct") if f"motion.psd.{m}" in values}
+    psd = {m: float(values[f"motion.psd.{m}"]) for m in ("cv", "ca", "ct", "rest") if f"motion.psd.{m}" in values}
     if not trackers and not psd:
         return None
     return NoiseModel(trackers, dof, psd or None)
