@@ -389,7 +389,8 @@ def observability(log: Log, scene: Scene, *, measurements: str = "angles-and-dis
     log = resolve_readings(log, scene)
 
     def analyse():
-        model = build(log, scene, initial_points=target_points(log, scene), angles=measurements != "distance")
+        model = build(log, scene, initial_points=target_points(log, scene, on_line=True),
+                      angles=measurements != "distance")
         return observability_of(model, model.initial, scene)
 
     return ObservabilityResult.of(with_large_stack(analyse), range_findings(log, scene))

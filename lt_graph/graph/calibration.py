@@ -165,15 +165,15 @@ def calibrate(log: Log, scene: Scene, options: CalibrationOptions | None = None,
 
 
 # ------------------------------------------------------------------------------------------------ initial points
-def target_points(log: Log, scene: Scene) -> dict[int, np.ndarray]:
+def target_points(log: Log, scene: Scene, *, on_line: bool = False) -> dict[int, np.ndarray]:
     """Initial points: eq. (2)-(5) where three gimbal-mirror trackers read a point, else the mean of its complete
     readings' targets; a point without a complete reading from its ranges
-    (:func:`lt_graph.graph.initial_points.range_points`).
+    (:func:`lt_graph.graph.initial_points.range_points`; ``on_line`` as there).
 
     Raises :class:`InputError` for a point that cannot be placed (see ``range_points``).
     """
     points = _angle_points(log, scene)
-    points.update(range_points(log, scene, points))
+    points.update(range_points(log, scene, points, on_line=on_line))
     return points
 
 

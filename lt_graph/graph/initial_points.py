@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..models.readings import TrackerPose, absolute_range, instrument_of, local_points
-from ..models.trilateration import centres_plane, multilaterate, sphere_residuals
+from ..models.trilateration import centres_plane, circle_points, multilaterate, sphere_residuals
 from ..types import Log, Scene, TrackerSpec
 
 __all__ = ["initial_points", "complete_points", "range_points", "INCONSISTENT_SIGMAS", "DECISIVE_SIGMAS",
@@ -25,6 +25,7 @@ __all__ = ["initial_points", "complete_points", "range_points", "INCONSISTENT_SI
 
 INCONSISTENT_SIGMAS = 5.0  # range_points: spheres missing each other by more than this many sigmas do not meet
 DECISIVE_SIGMAS = 3.0  # range_points: a plane picks a root when the two roots' distances from it differ by this many
+NEAR_LINE_SIGMAS = 3.0  # range_points' message: trackers off their line by less than this many position sigmas
 COLLINEAR_EXTENT = 1e-3  # range_points: trackers off their best line by less than this share of their spread are on it
 #: why range_points took a point's root (the rules of its docstring), in words
 ROOT_RULES = {
@@ -32,6 +33,8 @@ ROOT_RULES = {
     "plane": "the root nearer the point's plane (rule 1): the data decide",
     "side": "the root on the side of the trackers' plane where the other points lie (rule 2): the ranges alone "
             "fit its mirror image as well",
+    "line": "a point of the circle the trackers on one line leave it (Zhuang Theorem 1: any point of it fits the "
+            "ranges), the one with the largest world z",
     "up": "the root with the larger world z, above the trackers (rule 3, a guess: no plane, angle or other point "
           "tells the side, and the ranges fit its mirror image as well)",
 }
@@ -78,12 +81,15 @@ def _range_sigma(tracker: TrackerSpec) -> float:
 
 
 def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = None, *,
-                 strict: bool = True, reasons: dict[int, str] | None = None) -> dict[int, np.ndarray]:
+                 strict: bool = True, reasons: dict[int, str] | None = None,
+                 on_line: bool = False) -> dict[int, np.ndarray]:
     """Initial values of the static points not in ``placed`` from their ranges alone (multilateration).
 
     ``strict=False``: the points that cannot be placed (yet) are left out instead of raising.  ``reasons``:
     a dict filled with the rule that chose each point's root (:data:`ROOT_RULES` key), for the points with
-    two roots.
+    two roots.  ``on_line``: points ranged only by trackers on one line (Theorem 1) are placed on their circle
+    (:func:`lt_graph.models.trilateration.circle_points`, reason ``"line"``) instead of refused: what the
+    observability needs to name the null space; a calibration refuses them.
 
     For range-only trackers (interferometers: no angles, Zhuang section 3.2) a point's readings are
     distances to the trackers' origins (the sphere centres; poses as the scene states them).  A relative
@@ -173,10 +179,21 @@ def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = 
         lengths = sums[np.ix_(group, ks)] / counts[np.ix_(group, ks)]
         try:
             mean, normal, extent = centres_plane(centres)
-            if extent[1] <= COLLINEAR_EXTENT * extent[0]:
-                raise ValueError("collinear: the circle's turn is not determined")
-            first, second = multilaterate(centres, lengths)
-        except ValueError:
+            collinear = bool(extent[1] <= COLLINEAR_EXTENT * extent[0])
+        except ValueError:  # exactly on one line
+            collinear = True
+        if collinear and on_line:  # any point of the circle fits: one, said so (Theorem 1)
+            try:
+                on_circle = circle_points(centres, lengths)
+            except ValueError:  # the trackers stand at one point: no line either
+                on_circle = None
+            if on_circle is not None:
+                for j, point in zip(group.tolist(), on_circle):
+                    out[int(j)] = point
+                if reasons is not None:
+                    reasons.update({int(j): "line" for j in group})
+                continue
+        if collinear:
             if not strict:
                 continue
             raise InputError(log.source or "log", f"point '{log.point_ids[j0]}' cannot be placed: the trackers that "
@@ -184,7 +201,8 @@ def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = 
                              f"{COLLINEAR_EXTENT:.1%} of their spread), so their spheres meet in a circle, not a "
                              "point: every point can turn "
                              "about that line without changing a range (Zhuang Theorem 1); add a tracker off the "
-                             "line", line_of(j0)) from None
+                             "line", line_of(j0))
+        first, second = multilaterate(centres, lengths)
         sigma = float(np.sqrt(np.sum(sigma_all[ks] ** 2)))
         worst = lambda p: np.abs(sphere_residuals(p, centres, lengths)).max(axis=1)  # noqa: E731
         fits = (worst(first) <= INCONSISTENT_SIGMAS * sigma, worst(second) <= INCONSISTENT_SIGMAS * sigma)
@@ -200,12 +218,16 @@ def range_points(log: Log, scene: Scene, placed: dict[int, np.ndarray] | None = 
         elif len(bad):
             i = int(bad[0])
             k = int(ks[np.argmax(misfit[i])])
+            spread = max((t.position_sigma_m or 0.0) for t in (trackers[q] for q in ks))
+            why = (f"; the trackers stand nearly on one line (off it by {extent[1] * 1e3:.3g} mm, within "
+                   f"{NEAR_LINE_SIGMAS:g} sigma of their positions' {spread * 1e3:.3g} mm), where eq. (4)'s height "
+                   "is lost in the poses' errors (Zhuang Theorem 1)") if extent[1] <= NEAR_LINE_SIGMAS * spread else \
+                ": the ranges do not fit the trackers' poses"
             raise InputError(log.source or "log", f"point '{log.point_ids[int(group[i])]}' cannot be placed: the "
                              f"ranges of {names(ks)} do not meet at one point (the nearest point misses them by up "
                              f"to {misfit[i].max() * 1e3:.4g} mm, more than {INCONSISTENT_SIGMAS:g} sigma = "
                              f"{INCONSISTENT_SIGMAS * sigma * 1e3:.4g} mm of the range noise, beam-length offsets and "
-                             "tracker positions the scene states): the ranges do not fit the trackers' poses",
-                             line_of(int(group[i]), k))
+                             f"tracker positions the scene states){why}", line_of(int(group[i]), k))
         for j, point in zip(group[keep].tolist(), chosen[keep]):
             out[int(j)] = point
     return out

@@ -12,8 +12,9 @@ motion of everything about the reference tracker, so for the static points that 
   turn about that normal through the reference tracker; with that one plane free, the beam-length
   offsets and the plane's offset trade off as well ("using a single-plane constraint, one cannot calibrate
   a multiple-tracker system").
-* **trackers on one line** (Theorem 1): their spheres meet in a circle; no point is placed
-  (:func:`lt_graph.graph.initial_points.range_points` refuses them by name).
+* **trackers on one line** (Theorem 1): their spheres meet in a circle; ``observability`` places each point on
+  it to name the null space, a calibration refuses them by name
+  (:func:`lt_graph.graph.initial_points.range_points`).
 * **trackers in one plane with free points** (three trackers always are): each point on no plane has a
   mirror image through the trackers' plane with the same ranges; the root taken and why
   (:data:`lt_graph.graph.initial_points.ROOT_RULES`) is stated.
@@ -145,10 +146,27 @@ def range_findings(log: Log, scene: Scene) -> tuple[str, ...]:
                    f"through the reference tracker without changing a range{extra} (Zhuang Theorem 4, "
                    "eq. 39: a single plane cannot calibrate a multi-tracker system); add points on a known plane "
                    "of another normal")
+    reasons: dict[int, str] = {}
+    range_points(log, scene, complete_points(log, scene), strict=False, reasons=reasons, on_line=True)
+    on_line = [int(j) for j in points if reasons.get(int(j)) == "line"]
+    if on_line:
+        def listed(ids):
+            return ", ".join(ids[:5]) + (f" and {len(ids) - 5} more" if len(ids) > 5 else "")
+
+        turning = [log.point_ids[j] for j in on_line if plane_of[j] < 0]
+        held = [log.point_ids[j] for j in on_line if plane_of[j] >= 0]
+        parts = []
+        if turning:
+            parts.append(f"{len(turning)} point{'s' if len(turning) > 1 else ''} on no plane ({listed(turning)}) can "
+                         "turn about the line without changing a range (one direction of the null space each)")
+        if held:
+            parts.append(f"{len(held)} point{'s' if len(held) > 1 else ''} on planes ({listed(held)}) are held by "
+                         "their plane to the two places where it cuts the circle, a discrete ambiguity")
+        out.append("trackers that stand on one line range " + " and ".join(parts) + " (Zhuang Theorem 1: their "
+                   "spheres meet in a circle about the line); taken for the analysis: " + ROOT_RULES["line"] +
+                   ". Add a tracker off the line")
     free_points = points[plane_of[points] < 0]
     if len(free_points):
-        reasons: dict[int, str] = {}
-        range_points(log, scene, complete_points(log, scene), strict=False, reasons=reasons)
         chosen: dict[str, list[str]] = {}
         for j in free_points:
             rule = reasons.get(int(j))

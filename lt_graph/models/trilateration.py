@@ -117,6 +117,32 @@ def centres_plane(centres) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return mean, normal, extent
 
 
+def circle_points(centres, lengths) -> np.ndarray:
+    """(m, 3): for centres (n, 3) on one line, a point of the circle in which the spheres of radii ``lengths``
+    (m, n) meet, the one with the largest world z (any point of it fits the distances: Zhuang Theorem 1).
+
+    The circle's axis is the centres' line; its plane and radius from the two centres farthest apart
+    (eq. 2: ``x = (l_a^2 - l_b^2 + d^2) / 2d`` along the line, radius ``sqrt(l_a^2 - x^2)``, clipped at 0).
+    """
+    centres = np.asarray(centres, float)
+    lengths = np.atleast_2d(np.asarray(lengths, float))
+    mean = centres.mean(axis=0)
+    _, _, vt = np.linalg.svd(centres - mean)
+    axis = vt[0]
+    along = (centres - mean) @ axis
+    a, b = int(np.argmin(along)), int(np.argmax(along))
+    d = float(along[b] - along[a])
+    if d <= 0.0:
+        raise ValueError("the centres are one point: no line, no circle")
+    x = (lengths[:, a] ** 2 - lengths[:, b] ** 2 + d * d) / (2.0 * d)
+    radius = np.sqrt(np.clip(lengths[:, a] ** 2 - x ** 2, 0.0, None))
+    up = np.array([0.0, 0.0, 1.0]) - axis[2] * axis
+    if np.linalg.norm(up) < 1e-9:  # a vertical line: any horizontal direction
+        up = np.array([1.0, 0.0, 0.0]) - axis[0] * axis
+    up /= np.linalg.norm(up)
+    return centres[a] + x[:, None] * axis + radius[:, None] * up
+
+
 def sphere_residuals(points, centres, lengths) -> np.ndarray:
     """``|p - c_k| - l_k`` (m, n) of points (m, 3) against centres (n, 3) and distances (m, n)."""
     points, centres = np.asarray(points, float), np.asarray(centres, float)

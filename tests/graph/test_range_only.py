@@ -232,7 +232,7 @@ def test_ranges_that_do_not_meet_exit_2_naming_the_point_and_line(tmp_path, caps
                           "T1, T2, T3 do not meet at one point"), err
 
 
-def test_collinear_trackers_cannot_place_a_point(tmp_path, capsys):
+def test_collinear_trackers_name_their_null_space_and_cannot_be_calibrated(tmp_path, capsys):
     simulate(tmp_path, seed=4)
     scene = tmp_path / "scene.toml"
     text = scene.read_text()
@@ -241,8 +241,15 @@ def test_collinear_trackers_cannot_place_a_point(tmp_path, capsys):
     line = next(x for x in tail.splitlines() if x.startswith("position_m"))
     t2 = 2 * np.array(read_scene(scene).tracker("T2").position_m)  # on the line T1-T2
     scene.write_text(head + tail.replace(line, f"position_m = [{', '.join(repr(float(x)) for x in t2)}]", 1))
+    # observability names the null space (Theorem 1); a calibration cannot place the points and says so
     code, _, err = _run(["observability", tmp_path / "log.csv", "--scene", scene, "--out", tmp_path / "out"], capsys)
+    assert code == 0, err
+    findings = json.loads((tmp_path / "out" / "observability.json").read_text())["findings"]
+    assert any("stand on one line" in f and "Theorem 1" in f and "(Q24, Q25) can turn about the line" in f
+               for f in findings), findings
+    code, _, err = _run(["calibrate", tmp_path / "log.csv", "--scene", scene, "--out", tmp_path / "cal"], capsys)
     assert code == 2 and "stand on one line" in err and "point 'Q00'" in err, err
+    assert not (tmp_path / "cal").exists()
 
 
 def test_two_stage_needs_angles(setup, tmp_path, capsys):

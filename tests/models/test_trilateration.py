@@ -115,3 +115,19 @@ def test_multilaterate_spheres_that_miss_give_the_nearest_point_and_collinear_ce
     assert np.abs(sphere_residuals(first, centres, lengths)).max() > 0.5
     with pytest.raises(ValueError, match="collinear"):
         multilaterate(np.array([[0.0, 0, 0], [1.0, 0, 0], [3.0, 0, 0], [4.0, 0, 0]]), np.ones((1, 4)))
+
+
+def test_circle_points_lie_on_every_sphere_about_collinear_centres():
+    from lt_graph.models.trilateration import circle_points, sphere_residuals
+
+    rng = np.random.default_rng(4)
+    direction = np.array([1.0, 0.5, 0.1]) / np.linalg.norm([1.0, 0.5, 0.1])
+    centres = np.outer([0.0, 0.7, 2.0], direction) + np.array([0.3, -0.2, 0.1])
+    targets = rng.uniform(-2.0, 2.0, (20, 3))
+    lengths = np.linalg.norm(targets[:, None, :] - centres[None, :, :], axis=2)
+    found = circle_points(centres, lengths)
+    np.testing.assert_allclose(sphere_residuals(found, centres, lengths), 0.0, atol=1e-9)
+    # the one with the largest z on its circle: the same distance from the line as the target, z not lower
+    assert np.all(found[:, 2] >= targets[:, 2] - 1e-9)
+    with pytest.raises(ValueError):
+        circle_points(np.zeros((3, 3)), lengths[:, :3])
