@@ -272,9 +272,9 @@ def smooth(log: Log, scene: Scene, *, strategy: str = "viterbi", robust: str | N
     from .graph.smoother import SmootherOptions, smooth as smooth_graph
 
     options = replace(options or SmootherOptions(), strategy=strategy, robust=robust, gap_epoch_s=gap_epoch_s,
-                      rest_speed_m_s=rest_speed_m_s if rest_speed_m_s is not None else
-                      (options.rest_speed_m_s if options is not None else None),
                       progress=progress, segments=segments, scheduler=scheduler)
+    if rest_speed_m_s is not None:
+        options = replace(options, rest_speed_m_s=rest_speed_m_s)
     log = resolve_readings(log, scene)
     options, estimate = _with_noise(log, scene, noise, options)
     result = smooth_graph(log, scene, options)

@@ -210,9 +210,8 @@ def _validate(args) -> None:
     if args.folds > epochs:
         raise InputError("--folds", f"{args.folds} folds of {epochs} {'epochs' if log.kinematic.any() else 'readings'}"
                          f": at most {epochs}")
-    keywords = {"rest_speed_m_s": args.rest_speed} if args.rest_speed is not None else {}
-    result = _validate_call(log, scene, folds=args.folds, noise=args.noise, gap_epoch_s=args.gap_epochs,
-                            robust=args.robust, progress=True, **keywords)
+    result = api.validate(log, scene, folds=args.folds, noise=args.noise, gap_epoch_s=args.gap_epochs,
+                          robust=args.robust, progress=True, rest_speed_m_s=args.rest_speed)
     s = result.statistics
     if s["n"]:
         print(f"lt-graph: validate: {s['n']} held-out readings (dof {s['dof']}): mean NIS {s['nis_mean']:.3f} "
@@ -220,24 +219,6 @@ def _validate(args) -> None:
               f"percentile {s['nis_p95']:.3f} ({s['chi2_p95']:.3g}): {result.verdict}", file=sys.stderr)
     for path in result.write(args.out, title=f"lt-graph validate: {args.log}"):
         print(path)
-
-
-def _validate_call(log, scene, **keywords):
-    """``api.validate`` with the CLI's keywords (folds, noise, gap_epoch_s, robust, progress)."""
-    from . import api
-
-    run = getattr(api, "validate", None)
-    if run is None:  # TODO api.validate: drop this shim once lt_graph.api.validate forwards to the graph layer
-        run = _validate_shim
-    return run(log, scene, **keywords)
-
-
-def _validate_shim(log, scene, *, folds, noise, gap_epoch_s, robust, progress):  # TODO api.validate
-    from .graph.smoother import SmootherOptions
-    from .graph.validation import validate
-
-    return validate(log, scene, folds=folds, noise=noise,
-                    options=SmootherOptions(gap_epoch_s=gap_epoch_s, robust=robust), progress=progress)
 
 
 def _observability(args) -> None:

@@ -52,6 +52,7 @@ VARIANTS = {
     "imm_ctscene": ({"strategy": "imm", "psd": {"ct": 0.01}}, "imm + CT 0.01"),
     # the re-estimated modes from the kinematic posterior (lt_graph.graph.mode_posterior), not the Viterbi pass
     "kinematic_modes": ({}, "viterbi pass replaced by the arg-max of the kinematic mode posterior (+ margin)"),
+    "rest": ({"rest_speed_m_s": 2e-3}, "the rest mode below 2 mm/s (its density CV's 1e-4 of the scene's)"),
 }
 DEFAULT_VARIANTS = ("default", "floor10", "floor20", "floor25", "floor30", "margin0", "ctscene", "imm", "imm_floor20",
                     "floor20_margin0")

@@ -341,38 +341,30 @@ def reestimated_modes(states: np.ndarray, times: np.ndarray, motion: MotionSetti
     return modes
 
 
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(starts, stops)`` of the runs of True in ``mask`` (stops exclusive)."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+
+
 def rest_modes(modes: list[str], states: np.ndarray, times: np.ndarray, speed_m_s: float, dwell_s: float
                ) -> list[str]:
     """``modes`` with every interval of a run at least ``dwell_s`` long whose smoothed speed (both ends) stays
-    below ``speed_m_s`` in the "rest" mode."""
+    below ``speed_m_s`` in the "rest" mode; a blip of speed inside a stand-still (the smoothed speed's noise)
+    shorter than half the dwell counts as still."""
+    times = np.asarray(times, float)
     speed = np.linalg.norm(states[:, MODELS["ct"].velocity_index], axis=1)
     still = (speed[:-1] < speed_m_s) & (speed[1:] < speed_m_s)
-    n = len(still)
-    # a blip of speed inside a stand-still (the smoothed speed's noise) shorter than half the dwell is still
-    k = 0
-    while k < n:
-        if still[k]:
-            k += 1
-            continue
-        j = k
-        while j + 1 < n and not still[j + 1]:
-            j += 1
-        if k > 0 and j + 1 < n and times[j + 1] - times[k] < 0.5 * dwell_s:
-            still[k:j + 1] = True
-        k = j + 1
-    out = list(modes)
-    k = 0
-    while k < n:
-        if not still[k]:
-            k += 1
-            continue
-        j = k
-        while j + 1 < n and still[j + 1]:
-            j += 1
-        if times[j + 1] - times[k] >= dwell_s:
-            out[k:j + 1] = ["rest"] * (j + 1 - k)
-        k = j + 1
-    return out
+    starts, stops = _runs(~still)
+    inside = (starts > 0) & (stops < len(still)) & (times[stops] - times[starts] < 0.5 * dwell_s)
+    for a, b in zip(starts[inside], stops[inside]):
+        still[a:b] = True
+    out = np.array(modes, dtype=object)
+    starts, stops = _runs(still)
+    for a, b in zip(starts, stops):
+        if times[b] - times[a] >= dwell_s:
+            out[a:b] = "rest"
+    return out.tolist()
 
 
 @njit(cache=True)

@@ -80,7 +80,7 @@ from ..io.scene import Scene
 from ..models import gimbal_mirror
 from ..models.frames import rotation_from_rpy
 from ..models.instruments import GimbalMirror
-from ..models.readings import TrackerPose, instrument_of
+from ..models.readings import TrackerPose, absolute_range, instrument_of
 from ..models.trilateration import multibeam_targets, trilaterate
 from ..sim import Simulation, multibeam
 from ..sim.multibeam import simulate
@@ -249,7 +249,7 @@ def ideal_targets(log: Log, scene: Scene, hint: np.ndarray) -> np.ndarray:
     if len(trackers) != 3:
         raise ValueError("the ideal trilateration needs exactly three trackers")
     centres = np.array([t.position_m for t in trackers], float)
-    lengths = log.range_m[rows] + np.array([t.range_offset_m for t in trackers])
+    lengths = np.column_stack([absolute_range(log.range_m[rows[:, k]], t) for k, t in enumerate(trackers)])
     first, _ = trilaterate(np.broadcast_to(centres, (len(lengths), 3, 3)), lengths, hint=hint)
     return first
 
