@@ -271,6 +271,8 @@ def _montecarlo(args) -> None:
         options["rate_scale"] = args.rate_scale
     if args.points_per_plane is not None:
         options["points_per_plane"] = args.points_per_plane
+    if args.noise != "scene":
+        options["noise"] = args.noise
     try:
         _, paths = run_and_write(args.scenario, args.runs, args.out, jobs=args.jobs, scheduler=args.scheduler,
                                  options=options or None, first_seed=args.first_seed)
@@ -529,6 +531,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate-scale", type=float, metavar="FRACTION",
                    help="cube, twotrackers: the trackers' rates as a fraction of the scenario's (e.g. 0.25: 250 Hz)")
     p.add_argument("--points-per-plane", type=_positive_int, help="multibeam, multilateration: points per plane")
+    p.add_argument("--noise", choices=("scene", "estimate"), default="scene",
+                   help="cube, twotrackers: the smoother's noise and motion densities, the scene's (default) or "
+                   "estimated from each run's log")
     _multilateration_arguments(p)
     p.set_defaults(run=_montecarlo)
 

@@ -53,6 +53,9 @@ VARIANTS = {
     # the re-estimated modes from the kinematic posterior (lt_graph.graph.mode_posterior), not the Viterbi pass
     "kinematic_modes": ({}, "viterbi pass replaced by the arg-max of the kinematic mode posterior (+ margin)"),
     "rest": ({"rest_speed_m_s": 2e-3}, "the rest mode below 2 mm/s (its density CV's 1e-4 of the scene's)"),
+    # the noise and the motion densities estimated from each run's log (lt_graph.graph.noise_estimation)
+    "estimate": ({"noise": "estimate"}, "noise and densities estimated from the log (estimate_noise)"),
+    "estimate_rest": ({"noise": "estimate", "rest_speed_m_s": 5e-3}, "estimated, with the rest mode below 5 mm/s"),
 }
 DEFAULT_VARIANTS = ("default", "floor10", "floor20", "floor25", "floor30", "margin0", "ctscene", "imm", "imm_floor20",
                     "floor20_margin0")
@@ -80,8 +83,14 @@ def one_run(scenario: str, seed: int, variant: str, duration_scale: float) -> di
     if variant == "kinematic_modes":
         _use_kinematic_modes()
     start = time.perf_counter()
+    fields = dict(VARIANTS[variant][0])
     try:
-        result = smooth(sim.log, sim.scene, SmootherOptions(progress=False, **VARIANTS[variant][0]))
+        if fields.get("noise") == "estimate":
+            from lt_graph.graph.noise_estimation import estimate_noise
+
+            fields["noise"] = estimate_noise(sim.log, sim.scene, SmootherOptions(progress=False, **{
+                k: v for k, v in fields.items() if k != "noise"})).model
+        result = smooth(sim.log, sim.scene, SmootherOptions(progress=False, **fields))
     except Exception as err:  # noqa: BLE001 - reported, not fatal
         return {"scenario": scenario, "seed": seed, "variant": variant, "error": f"{type(err).__name__}: {err}"}
     path = result.path

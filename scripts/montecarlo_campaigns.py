@@ -35,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="twotrackers (default: --duration-scale)")
     parser.add_argument("--rate-scale", type=float, default=1.0,
                         help="cube, twotrackers: the trackers' rates as a share of the scenario's (0.25: 250 Hz)")
+    parser.add_argument("--noise", choices=("scene", "estimate"), default="scene",
+                        help="cube, twotrackers: the smoother's noise, the scene's or estimated from each run's log")
     parser.add_argument("--points-per-plane", type=int, default=30, help="multibeam")
     parser.add_argument("--procedures", default="one-shot", help="multibeam calibration, comma-separated")
     parser.add_argument("--scenarios", default="cube,twotrackers,multibeam,multilateration")
@@ -46,9 +48,9 @@ def main(argv: list[str] | None = None) -> int:
                         "their campaigns in that order), run nothing")
     args = parser.parse_args(argv)
 
-    options = {"cube": {"duration_scale": args.duration_scale, "rate_scale": args.rate_scale},
+    options = {"cube": {"duration_scale": args.duration_scale, "rate_scale": args.rate_scale, "noise": args.noise},
                "twotrackers": {"duration_scale": args.twotrackers_duration_scale or args.duration_scale,
-                               "rate_scale": args.rate_scale},
+                               "rate_scale": args.rate_scale, "noise": args.noise},
                "multibeam": {"points_per_plane": args.points_per_plane,
                              "procedures": [p for p in args.procedures.split(",") if p]},
                "multilateration": {}}

@@ -23,6 +23,11 @@ variances of observation groups).  Each iteration smooths with the current noise
   marginal of the interval's two states (:func:`lt_graph.graph.arrow.joint_marginals`); its sigma
   ``q_m sqrt(2 / redundancy)``.
 
+After the iterations, kinematic logs get two refinements from held-out innovations (each reading predicted by a
+smooth without it, :func:`predictive_statistics`): the readings' noise refitted to them (the cross-validated
+likelihood), then the motion densities scaled so that the held-out NIS is their dof, one scale for the moving
+modes and one for the rest mode (innovation covariance matching, Mehra 1972: :func:`matched_density_scales`).
+
 The fixed point is the (restricted) maximum-likelihood estimate, EM's fixed point, reached in a few
 iterations because the deflated residuals are unbiased at any current value (EM's update converges at the
 rate of the leverages instead).  The Student-t is taken when it beats the Gaussian by a likelihood ratio
@@ -111,6 +116,7 @@ class ReadingStatistics:
     # the prediction's own covariance added to R (a held-out reading's J P J^T, :func:`predictive_statistics`);
     # None: ``error`` is a smoothed residual, deflated by its leverage before the fit
     offset: np.ndarray | None = None
+    speed: np.ndarray | None = None  # (n,) the target's smoothed speed at each held-out reading [m/s]
     _patterns: list | None = None
 
     def patterns(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -439,14 +445,15 @@ def _motion_update(problem, values, chain_cov, lag_cov, psd: dict) -> dict[str, 
 
 def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto", timing: bool = True,
                    heavy_tails: str = "auto", max_iterations: int = 10, tolerance: float = 0.1,
-                   motion: bool = True, predictive: int = 2) -> NoiseEstimate:
+                   motion: bool = True, predictive: int = 2, match_densities: bool = True) -> NoiseEstimate:
     """Estimate the reading noise (and the motion densities) of ``log`` (module docstring).
 
     ``proportional``: the ``b d`` term (True / False / "auto": where the distances span a factor of 2);
     ``timing``: the time-stamp uncertainty (kinematic rows); ``heavy_tails``: "auto" (the Student-t when the
     likelihood ratio says so), "gaussian" or "student"; iterations stop when every unknown moved less than
     ``tolerance`` of its sigma; ``predictive``: rounds of the held-out refinement of the readings' noise
-    (:func:`predictive_statistics`, two folds of five each round; 0: none).  ``options``: the :class:`~lt_graph.graph.smoother.SmootherOptions` of the
+    (:func:`predictive_statistics`, two folds of five each round; 0: none); ``match_densities``: after them,
+    the motion densities scaled to the held-out innovations (:func:`matched_density_scales`).  ``options``: the :class:`~lt_graph.graph.smoother.SmootherOptions` of the
     smooths (the batched engine).  One full smooth (IMM front end, modes) with the scene's noise, then each
     iteration re-solves with the modes held (a mode sequence that followed every density would feed back
     into them) from the last solution.
@@ -530,9 +537,10 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
         # the readings' noise once more, from held-out innovations: where the smoother's path follows its readings
         # closely (low rates, large densities) their residuals say little about the noise (leverage near 1), a
         # held-out reading's innovation says all of it (the cross-validated likelihood the validation scores)
+        held_out = None
         for round_ in range(predictive):
             say(f"noise estimation: held-out refinement {round_ + 1}/{predictive}")
-            stats = predictive_statistics(log, scene, base_options, model)
+            stats = held_out = predictive_statistics(log, scene, base_options, model)
             if not stats:
                 break
             trackers = dict(model.trackers)
@@ -548,8 +556,126 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
             model = new
             if moved < tolerance:
                 break
+        if match_densities and motion and modes and model.psd and held_out:
+            say("noise estimation: the motion densities matched to the held-out innovations")
+            model, matched = matched_density_scales(log, scene, base_options, model, held_out)
+            for group, scale in matched.items():
+                history.append({"iteration": len(history) + 1, "stage": "held-out density match", "group": group,
+                                "largest_move_sigma": abs(math.log(scale["scale"])) / scale["log_sigma"],
+                                **scale, "psd": dict(model.psd)})
+                for m in scale["modes"]:
+                    if m in psd_sigma:  # the matched density's sigma: Förstner's, scaled, and the scale's own
+                        sq, n = psd_sigma[m]
+                        psd_sigma[m] = (math.hypot(sq * scale["scale"], model.psd[m] * scale["log_sigma"]), n)
+                notes.append(f"the {group} densities ({', '.join(scale['modes'])}) were scaled by "
+                             f"{scale['scale']:.3g} so that their held-out readings' mean NIS is their dof "
+                             f"({scale['readings']} readings; innovation covariance matching)")
     parameters = _named(model, layouts or {}, covariances, psd_sigma, stats or [], deflated or {})
     return NoiseEstimate(model, parameters, floors, history, notes, time.perf_counter() - started)
+
+
+#: log-step of the densities' scales at which the held-out innovations are sampled (1 / 1.6 and 1.6)
+SCALE_STEP = math.log(1.6)
+#: held-out readings a group needs for its densities to be matched
+MIN_MATCH_READINGS = 30
+
+
+def held_out_nis(stats: ReadingStatistics, model: NoiseModel) -> tuple[np.ndarray, np.ndarray]:
+    """Each held-out reading's NIS (:func:`lt_graph.graph.validation.chi2_equivalent`) under ``model``'s reading
+    noise, ``d2 = e^T (J P J^T + R)^-1 e`` over its present components (NaN where it has none), and their
+    number (its dof)."""
+    from .validation import chi2_equivalent
+
+    noise = model.trackers[stats.tracker_id]
+    r = noise.covariances(stats.distance, stats.direction if noise.sigma_time_s > 0.0 else None)
+    s_full = r + (stats.offset if stats.offset is not None else 0.0)
+    d2 = np.full(len(stats.error), np.nan)
+    k = np.zeros(len(stats.error), int)
+    for comps, rows in stats.patterns():
+        block = s_full[np.ix_(rows, comps, comps)]
+        e = stats.error[np.ix_(rows, comps)]
+        d2[rows] = np.einsum("ni,ni->n", e, np.linalg.solve(block, e[:, :, None])[:, :, 0])
+        k[rows] = len(comps)
+    out = np.full(len(d2), np.nan)
+    ok = np.isfinite(d2) & (k > 0)
+    out[ok] = chi2_equivalent(d2[ok], k[ok], model.dof)
+    return out, k
+
+
+def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, stats: list[ReadingStatistics]
+                           ) -> tuple[NoiseModel, dict]:
+    """The motion densities scaled so that the held-out readings' mean NIS equals their dof, per group: the
+    moving readings (every density but the rest mode's; smoothed speed at or above the rest mode's bound, or
+    the validation's at-rest band, 5 mm/s, without the rest mode) and, with the rest mode, the readings at rest
+    (the ``rest`` density).  Innovation covariance matching (Mehra, *Approaches to adaptive filtering*, IEEE
+    TAC 17, 1972; Myers & Tapley, *Adaptive sequential estimation with unknown noise statistics*, IEEE TAC 21,
+    1976) on the cross-validated innovations of :func:`predictive_statistics`.
+
+    Why: Förstner's update fits each density to the smoothed path's own process residuals, one interval long.
+    A real target's motion is no white noise of one density at every time scale, and a held-out reading is
+    predicted across two intervals; where the prediction's own covariance dominates (a moving target) its
+    density is what the held-out test measures, and the one-interval fit can miss it by tens of per cent.  One
+    scale per group keeps the modes' ratios as the data fitted them.  The readings' noise is not refitted
+    after: in the moving group the prediction's covariance dominates ``R``, at rest the rest density scales
+    the small rest of it.
+
+    The mean NIS at ``s = 1 / 1.6, 1, 1.6`` (``stats`` the one at 1; the others each smooth the two folds
+    again, both groups' densities scaled together) is fitted by a line in ``(log s, log mean)`` and solved
+    for ``log dof``, clamped to ``[1/1.6^2, 1.6^2]``; the log-scale's sigma follows from the mean's sampling
+    sigma ``sqrt(2 dof / n)`` through the line's slope.  Returns ``(model, {group: scale dict})``."""
+    rest_speed = getattr(options, "rest_speed_m_s", None)
+    rest_on = rest_speed is not None and "rest" in model.psd
+    groups = {"moving": [m for m in model.psd if m != "rest"]}  # without the rest mode its density is unused
+    if rest_on:
+        groups["rest"] = ["rest"]
+    h = SCALE_STEP
+
+    def at(u: dict) -> NoiseModel:
+        return replace(model, psd={m: q * math.exp(next((u[g] for g, ms in groups.items() if m in ms), 0.0))
+                                   for m, q in model.psd.items()})
+
+    def nis_and_speed(st):
+        mine = [s for s in st if s.tracker_id in model.trackers]
+        nis, k = zip(*(held_out_nis(s, model) for s in mine)) if mine else ((np.zeros(0),), (np.zeros(0, int),))
+        speed = [s.speed if s.speed is not None else np.full(len(s.error), np.inf) for s in mine] or [np.zeros(0)]
+        return np.concatenate(nis), np.concatenate(k), np.concatenate(speed)
+
+    nis0, components, speed = nis_and_speed(stats)
+    from .validation import BANDS
+
+    # the moving group is the readings whose prediction the moving densities govern: a target at rest (below the
+    # rest mode's bound, or the validation's at-rest band without it) is predicted by its readings and, with the
+    # rest mode, by the rest density; its NIS would pull the moving densities' match off
+    still = speed < (rest_speed if rest_on else BANDS[0][2])
+    membership = {"moving": ~still}
+    if rest_on:
+        membership["rest"] = still
+    samples = {0.0: nis0}
+    for u in (-h, h):
+        nis_u, _, _ = nis_and_speed(predictive_statistics(log, scene, options, at({g: u for g in groups})))
+        if len(nis_u) != len(nis0):
+            return model, {}
+        samples[u] = nis_u
+    chosen, out = {}, {}
+    for group, rows in membership.items():
+        ok = rows & np.all([np.isfinite(v) for v in samples.values()], axis=0)
+        n = int(ok.sum())
+        if n < MIN_MATCH_READINGS:
+            continue
+        us = np.array(sorted(samples))
+        means = np.array([np.mean(samples[u][ok]) for u in us])
+        slope, intercept = np.polyfit(us, np.log(means), 1)
+        if not slope < 0.0:  # the NIS does not fall with the density: nothing to match
+            continue
+        dof = float(np.mean(components[ok]))
+        log_sigma = math.sqrt(2.0 * dof / n) / dof / abs(slope)
+        if log_sigma > h:  # the readings' NIS hardly moves with the density (R dominates): no determination
+            continue
+        u_best = float(np.clip((math.log(dof) - intercept) / slope, -2.0 * h, 2.0 * h))
+        chosen[group] = u_best
+        out[group] = {"scale": math.exp(u_best), "log_sigma": log_sigma, "modes": groups[group], "readings": n,
+                      "mean_nis": {f"{math.exp(u):.4g}": float(v) for u, v in zip(us, means)}}
+    return (at({g: chosen.get(g, 0.0) for g in groups}) if chosen else model), out
 
 
 def _middle_window(log: Log, readings: int) -> Log:
@@ -602,7 +728,8 @@ def predictive_statistics(log: Log, scene: Scene, options, model: NoiseModel, fo
                                      np.concatenate([c[3] for c in chunks]), np.zeros((len(rows), 3, 3)),
                                      reading_distances(tracker, readings[rows]),
                                      timing_directions(tracker, readings[rows], velocity),
-                                     offset=np.concatenate([c[2] for c in chunks])))
+                                     offset=np.concatenate([c[2] for c in chunks]),
+                                     speed=np.linalg.norm(velocity, axis=1)))
     return out
 
 

@@ -337,7 +337,8 @@ def reestimated_modes(states: np.ndarray, times: np.ndarray, motion: MotionSetti
         modes = gap_modes(modes, observed_epochs(log, options.gap_epoch_s, options.extra_epoch_times)[1],
                           scene.motion.models)
     if options.rest_speed_m_s is not None:
-        modes = rest_modes(modes, states, times, options.rest_speed_m_s, options.rest_dwell_s)
+        modes = rest_modes(modes, states, times, options.rest_speed_m_s, options.rest_dwell_s,
+                           options.manoeuvre_margin_s)
     return modes
 
 
@@ -347,11 +348,16 @@ def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
 
 
-def rest_modes(modes: list[str], states: np.ndarray, times: np.ndarray, speed_m_s: float, dwell_s: float
-               ) -> list[str]:
+def rest_modes(modes: list[str], states: np.ndarray, times: np.ndarray, speed_m_s: float, dwell_s: float,
+               margin_s: float = 0.0) -> list[str]:
     """``modes`` with every interval of a run at least ``dwell_s`` long whose smoothed speed (both ends) stays
     below ``speed_m_s`` in the "rest" mode; a blip of speed inside a stand-still (the smoothed speed's noise)
-    shorter than half the dwell counts as still."""
+    shorter than half the dwell counts as still.  The intervals within ``margin_s`` of a run's ends keep their
+    mode: the states a rest stretch was smoothed with stay slow where the motion already starts (a commanded
+    acceleration moves the target only micrometres in its first milliseconds), so the speed alone places the
+    end of a stand-still late, and its small density then holds the first moving epochs still (on the
+    simulated cube with estimated densities the NEES within 20 ms of the mode changes was 10-17 without the
+    margin, 3.4-5.8 with it: docs/noise.md)."""
     times = np.asarray(times, float)
     speed = np.linalg.norm(states[:, MODELS["ct"].velocity_index], axis=1)
     still = (speed[:-1] < speed_m_s) & (speed[1:] < speed_m_s)
@@ -363,7 +369,8 @@ def rest_modes(modes: list[str], states: np.ndarray, times: np.ndarray, speed_m_
     starts, stops = _runs(still)
     for a, b in zip(starts, stops):
         if times[b] - times[a] >= dwell_s:
-            out[a:b] = "rest"
+            inner = (times[a:b] >= times[a] + margin_s) & (times[a + 1:b + 1] <= times[b] - margin_s)
+            out[a:b][inner] = "rest"
     return out.tolist()
 
 

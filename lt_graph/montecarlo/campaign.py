@@ -65,7 +65,8 @@ class CampaignResult:
             return self.scenario
         share = "the whole path" if o.duration_scale >= 1.0 else f"{o.duration_scale:g} of the path"
         rate = "" if o.rate_scale == 1.0 else f", trackers at {o.rate_scale:g}x their rate"
-        return f"{self.scenario} ({share}{rate})"
+        noise = ", noise estimated from each log" if o.noise == "estimate" else ""
+        return f"{self.scenario} ({share}{rate}{noise})"
 
     @property
     def run_seconds(self) -> float:

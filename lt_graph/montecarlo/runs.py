@@ -64,7 +64,9 @@ class CampaignOptions:
     (whole paths in a campaign's time: 0.25 is the cube at 250 Hz); ``points_per_plane`` (multibeam); ``filters``:
     methods of :func:`lt_graph.imm.run_filter` (kinematic scenarios); ``smoother``: run
     :func:`~lt_graph.graph.smoother.smooth` with ``strategy``; ``procedures``: calibration
-    procedures (multibeam); ``settle_s``: leading seconds of a filtered path left out.
+    procedures (multibeam); ``settle_s``: leading seconds of a filtered path left out; ``noise``: the smoother's
+    reading noise and motion densities, ``"scene"`` (the scene's sigmas and densities) or ``"estimate"``
+    (estimated from each run's log first, :func:`lt_graph.graph.noise_estimation.estimate_noise`).
     """
 
     duration_scale: float | None = None
@@ -78,6 +80,7 @@ class CampaignOptions:
     strategy: str = "viterbi"
     procedures: tuple[str, ...] = ("one-shot",)
     settle_s: float = 0.5
+    noise: str = "scene"
 
     def simulation_options(self, scenario: str) -> dict:
         if scenario in KINEMATIC:
@@ -125,12 +128,16 @@ def campaign_options(scenario: str, options: dict | CampaignOptions | None = Non
             raise ValueError(f"strategy must be one of {', '.join(STRATEGIES)}")
         if not result.filters and not result.smoother:
             raise ValueError("no method to run: give filters or the smoother")
+        if result.noise not in ("scene", "estimate"):
+            raise ValueError(f"noise must be scene or estimate, got {result.noise!r}")
         result = replace(result, duration_scale=scale, procedures=())
     else:
         if result.duration_scale is not None:
             raise ValueError("duration_scale applies to the kinematic scenarios (cube, twotrackers)")
         if result.rate_scale != 1.0:
             raise ValueError("rate_scale applies to the kinematic scenarios (cube, twotrackers)")
+        if result.noise != "scene":
+            raise ValueError("noise applies to the kinematic scenarios (cube, twotrackers)")
         if result.points_per_plane is not None and int(result.points_per_plane) < 1:
             raise ValueError("points_per_plane must be at least 1")
         bad = [p for p in result.procedures if p not in PROCEDURES]
@@ -353,7 +360,12 @@ def _filter(sim, method: str, options: CampaignOptions) -> MethodRun:
 def _smooth(sim, options: CampaignOptions) -> MethodRun:
     from ..graph.smoother import SmootherOptions, smooth
 
-    result = smooth(sim.log, sim.scene, SmootherOptions(strategy=options.strategy, progress=False))
+    smoother = SmootherOptions(strategy=options.strategy, progress=False)
+    if options.noise == "estimate":
+        from ..graph.noise_estimation import estimate_noise
+
+        smoother = replace(smoother, noise=estimate_noise(sim.log, sim.scene, smoother).model)
+    result = smooth(sim.log, sim.scene, smoother)
     return MethodRun("smooth", 0.0, path=_path_run(result.path, sim.truth, 0.0),
                      parameters=parameter_errors(result.parameters, result.covariance_names, result.covariance,
                                                  sim.truth_parameters),

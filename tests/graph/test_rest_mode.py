@@ -109,3 +109,14 @@ def test_smooth_cli_takes_rest_speed(tmp_path, capsys):
         main(["smooth", str(tmp_path / "log.csv"), "--scene", str(tmp_path / "scene.toml"), "--out",
               str(tmp_path / "bad"), "--rest-speed", "-1"])
     assert stop.value.code == 2 and not (tmp_path / "bad").exists()
+
+
+def test_rest_runs_keep_a_margin_at_their_ends():
+    times = np.arange(0.0, 1.0005, 1e-3)  # 1000 intervals of 1 ms
+    speed = np.full(len(times), 0.5)
+    speed[100:600] = 1e-4  # still from 0.1 s to 0.6 s: intervals 100..598 are still at both ends
+    modes = rest_modes(["ct"] * (len(times) - 1), _states(speed), times, 2e-3, 0.2, 0.0195)
+    rest = np.flatnonzero(np.array(modes) == "rest")
+    # intervals starting at least 19.5 ms after 0.1 s and ending at least 19.5 ms before 0.599 s
+    np.testing.assert_array_equal(rest, np.arange(120, 579))
+    assert modes[100:120] == ["ct"] * 20 and modes[579:599] == ["ct"] * 20

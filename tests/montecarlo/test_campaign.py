@@ -119,3 +119,27 @@ def test_rate_scale_is_a_kinematic_option():
         campaign_options("cube", {"rate_scale": 1.5})
     with pytest.raises(ValueError, match="rate_scale"):
         campaign_options("multibeam", {"rate_scale": 0.5})
+
+
+def test_a_campaign_can_smooth_with_the_noise_estimated_from_each_log():
+    """``noise="estimate"``: each run's smoother takes estimate_noise's model of that run's log (the campaign
+    then scores the sigmas a user without a noise guess gets), the same numbers as doing it by hand."""
+    from lt_graph.graph.noise_estimation import estimate_noise
+    from lt_graph.graph.smoother import SmootherOptions, smooth
+    from lt_graph.imm import metrics
+    from lt_graph.montecarlo.runs import campaign_options
+    from lt_graph.sim import simulate
+
+    run = run_one("cube", 5, {"duration_scale": 0.05, "noise": "estimate", "filters": ()})
+    scene_run = run_one("cube", 5, {"duration_scale": 0.05, "filters": ()})
+    sim = simulate("cube", seed=5, duration_scale=0.05)
+    options = SmootherOptions(progress=False)
+    by_hand = smooth(sim.log, sim.scene, SmootherOptions(progress=False,
+                                                         noise=estimate_noise(sim.log, sim.scene, options).model))
+    path = run.methods["smooth"].path
+    np.testing.assert_allclose(path.nees, metrics.nees(by_hand.path, sim.truth), rtol=1e-6)
+    assert path.mean_sigma_m != pytest.approx(scene_run.methods["smooth"].path.mean_sigma_m, rel=1e-3)
+    with pytest.raises(ValueError, match="noise"):
+        campaign_options("cube", {"noise": "guess"})
+    with pytest.raises(ValueError, match="kinematic"):
+        campaign_options("multibeam", {"noise": "estimate"})

@@ -1,0 +1,81 @@
+"""The motion densities matched to the held-out innovations (noise_estimation.matched_density_scales).
+
+Why: Förstner's update fits each density to one-interval process residuals; the held-out test predicts a reading
+across two intervals, and on the real T-Probe stream the moving readings' NIS was 13 % high with the in-sample
+densities (docs/noise.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from lt_graph.graph.noise_estimation import (
+    ReadingStatistics,
+    estimate_noise,
+    held_out_nis,
+    matched_density_scales,
+    predictive_statistics,
+)
+from lt_graph.graph.smoother import SmootherOptions
+from lt_graph.models.noise import NoiseModel, TrackerNoise
+from lt_graph.sim import simulate
+
+
+def test_held_out_nis_against_an_independent_computation():
+    rng = np.random.default_rng(4)
+    n = 40
+    a = rng.normal(size=(n, 3, 3)) * 1e-5
+    offset = np.einsum("nij,nkj->nik", a, a)  # J P J^T
+    present = np.ones((n, 3), bool)
+    present[:5, 2] = False  # readings without a zenith
+    error = rng.normal(size=(n, 3)) * 2e-5
+    error[~present] = 0.0
+    distance = rng.uniform(1.0, 5.0, n)
+    direction = rng.normal(size=(n, 3)) * 0.1
+    noise = TrackerNoise((5e-6, 2e-6, 3e-6), (1e-6, 0.0, 0.0), 1e-4)
+    st = ReadingStatistics("T1", "spherical", error, present, np.zeros((n, 3, 3)), distance, direction,
+                           offset=offset)
+    for dof in (None, 4.5):
+        nis, k = held_out_nis(st, NoiseModel({"T1": noise}, dof, None))
+        for i in range(n):
+            c = np.flatnonzero(present[i])
+            sigma = np.array(noise.floor) + np.array(noise.per_metre) * distance[i]
+            r = np.diag(sigma ** 2) + noise.sigma_time_s ** 2 * np.outer(direction[i], direction[i])
+            s = (r + offset[i])[np.ix_(c, c)]
+            d2 = float(error[i, c] @ np.linalg.inv(s) @ error[i, c])
+            p = len(c)
+            expected = d2 if dof is None else stats.chi2.isf(stats.f.sf(d2 / p, p, dof), p)
+            assert k[i] == p
+            assert nis[i] == pytest.approx(expected, rel=1e-9)
+
+
+def _moving_mean(log, scene, options, model):
+    st = predictive_statistics(log, scene, options, model)
+    nis = np.concatenate([held_out_nis(s, model)[0] for s in st])
+    speed = np.concatenate([s.speed for s in st])
+    moving = speed >= 0.005  # the validation's bands above rest: the readings the moving densities govern
+    return float(np.mean(nis[moving])), int(moving.sum())
+
+
+def test_densities_far_too_small_are_matched_back_to_a_held_out_nis_of_three():
+    """The cube at 30 Hz, as the real stream (a held-out reading's prediction is then mostly the path's own
+    covariance), with moving densities a quarter of the estimate's: the held-out NIS far above 3; the match
+    scales them up and brings it back near 3."""
+    sim = simulate("cube", seed=1002, rate_scale=0.03)
+    options = SmootherOptions(progress=False)
+    model = estimate_noise(sim.log, sim.scene, options, predictive=0, max_iterations=3).model
+    low = replace(model, psd={m: (q * 0.25 if m != "rest" else q) for m, q in model.psd.items()})
+    before, n = _moving_mean(sim.log, sim.scene, options, low)
+    matched, info = matched_density_scales(sim.log, sim.scene, options, low,
+                                           predictive_statistics(sim.log, sim.scene, options, low))
+    assert before > 3.0 + 5 * np.sqrt(6.0 / n)
+    assert info["moving"]["scale"] > 1.6
+    assert info["moving"]["readings"] == n
+    assert matched.psd["ca"] == pytest.approx(low.psd["ca"] * info["moving"]["scale"])
+    after, _ = _moving_mean(sim.log, sim.scene, options, matched)
+    assert abs(after - 3.0) < 5 * np.sqrt(6.0 / n) + 0.15 * 3.0
+    assert abs(after - 3.0) < abs(before - 3.0) / 2
