@@ -56,6 +56,7 @@ VARIANTS = {
     # the noise and the motion densities estimated from each run's log (lt_graph.graph.noise_estimation)
     "estimate": ({"noise": "estimate"}, "noise and densities estimated from the log (estimate_noise)"),
     "estimate_rest": ({"noise": "estimate", "rest_speed_m_s": 5e-3}, "estimated, with the rest mode below 5 mm/s"),
+    "estimate_nomatch": ({"noise": "estimate_nomatch"}, "estimated, without the held-out density match"),
 }
 DEFAULT_VARIANTS = ("default", "floor10", "floor20", "floor25", "floor30", "margin0", "ctscene", "imm", "imm_floor20",
                     "floor20_margin0")
@@ -85,11 +86,12 @@ def one_run(scenario: str, seed: int, variant: str, duration_scale: float) -> di
     start = time.perf_counter()
     fields = dict(VARIANTS[variant][0])
     try:
-        if fields.get("noise") == "estimate":
+        if fields.get("noise") in ("estimate", "estimate_nomatch"):
             from lt_graph.graph.noise_estimation import estimate_noise
 
             fields["noise"] = estimate_noise(sim.log, sim.scene, SmootherOptions(progress=False, **{
-                k: v for k, v in fields.items() if k != "noise"})).model
+                k: v for k, v in fields.items() if k != "noise"}),
+                match_densities=fields["noise"] == "estimate").model
         result = smooth(sim.log, sim.scene, SmootherOptions(progress=False, **fields))
     except Exception as err:  # noqa: BLE001 - reported, not fatal
         return {"scenario": scenario, "seed": seed, "variant": variant, "error": f"{type(err).__name__}: {err}"}

@@ -578,6 +578,10 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
 SCALE_STEP = math.log(1.6)
 #: held-out readings a group needs for its densities to be matched
 MIN_MATCH_READINGS = 30
+#: the least change of a group's log mean NIS between the scales 1/1.6 and 1.6 for its densities to be matched:
+#: below it the readings' own noise decides their predictions, and a large change of the densities for a small
+#: change of the NIS would be paid where they do matter, at the motion onsets (docs/noise.md)
+MIN_RESPONSE = 0.1
 
 
 def held_out_nis(stats: ReadingStatistics, model: NoiseModel) -> tuple[np.ndarray, np.ndarray]:
@@ -669,8 +673,8 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
             continue
         dof = float(np.mean(components[ok]))
         log_sigma = math.sqrt(2.0 * dof / n) / dof / abs(slope)
-        if log_sigma > h:  # the readings' NIS hardly moves with the density (R dominates): no determination
-            continue
+        if log_sigma > h or abs(slope) * 2.0 * h < MIN_RESPONSE:
+            continue  # the NIS hardly moves with the densities (R dominates): nothing they should be fitted to
         u_best = float(np.clip((math.log(dof) - intercept) / slope, -2.0 * h, 2.0 * h))
         chosen[group] = u_best
         out[group] = {"scale": math.exp(u_best), "log_sigma": log_sigma, "modes": groups[group], "readings": n,

@@ -79,3 +79,15 @@ def test_densities_far_too_small_are_matched_back_to_a_held_out_nis_of_three():
     after, _ = _moving_mean(sim.log, sim.scene, options, matched)
     assert abs(after - 3.0) < 5 * np.sqrt(6.0 / n) + 0.15 * 3.0
     assert abs(after - 3.0) < abs(before - 3.0) / 2
+
+
+def test_a_log_whose_readings_decide_their_predictions_keeps_its_densities():
+    """The cube at 1 kHz: a held-out reading is predicted by its neighbours 1 ms away, its NIS hardly moves with the
+    densities (less than MIN_RESPONSE over 1/1.6..1.6), and the match leaves them as Förstner's update gave them."""
+    sim = simulate("cube", seed=1003, duration_scale=0.06)
+    options = SmootherOptions(progress=False)
+    model = estimate_noise(sim.log, sim.scene, options, predictive=0, max_iterations=3).model
+    matched, info = matched_density_scales(sim.log, sim.scene, options, model,
+                                           predictive_statistics(sim.log, sim.scene, options, model))
+    assert info == {}
+    assert matched.psd == model.psd
