@@ -627,6 +627,8 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
     again, both groups' densities scaled together) is fitted by a line in ``(log s, log mean)`` and solved
     for ``log dof``, clamped to ``[1/1.6^2, 1.6^2]``; the log-scale's sigma follows from the mean's sampling
     sigma ``sqrt(2 dof / n)`` through the line's slope.  Returns ``(model, {group: scale dict})``."""
+    from .validation import BANDS
+
     rest_speed = getattr(options, "rest_speed_m_s", None)
     rest_on = rest_speed is not None and "rest" in model.psd
     groups = {"moving": [m for m in model.psd if m != "rest"]}  # without the rest mode its density is unused
@@ -645,8 +647,6 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
         return np.concatenate(nis), np.concatenate(k), np.concatenate(speed)
 
     nis0, components, speed = nis_and_speed(stats)
-    from .validation import BANDS
-
     # the moving group is the readings whose prediction the moving densities govern: a target at rest (below the
     # rest mode's bound, or the validation's at-rest band without it) is predicted by its readings and, with the
     # rest mode, by the rest density; its NIS would pull the moving densities' match off

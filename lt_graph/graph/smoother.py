@@ -355,9 +355,8 @@ def rest_modes(modes: list[str], states: np.ndarray, times: np.ndarray, speed_m_
     shorter than half the dwell counts as still.  The intervals within ``margin_s`` of a run's ends keep their
     mode: the states a rest stretch was smoothed with stay slow where the motion already starts (a commanded
     acceleration moves the target only micrometres in its first milliseconds), so the speed alone places the
-    end of a stand-still late, and its small density then holds the first moving epochs still (on the
-    simulated cube with estimated densities the NEES within 20 ms of the mode changes was 10-17 without the
-    margin, 3.4-5.8 with it: docs/noise.md)."""
+    end of a stand-still late, and its small density then holds the first moving epochs still (figures:
+    docs/noise.md)."""
     times = np.asarray(times, float)
     speed = np.linalg.norm(states[:, MODELS["ct"].velocity_index], axis=1)
     still = (speed[:-1] < speed_m_s) & (speed[1:] < speed_m_s)
