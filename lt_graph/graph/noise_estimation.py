@@ -640,11 +640,15 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
         return replace(model, psd={m: q * math.exp(next((u[g] for g, ms in groups.items() if m in ms), 0.0))
                                    for m, q in model.psd.items()})
 
+    if not any(s.tracker_id in model.trackers for s in stats):
+        return model, {}
+
     def nis_and_speed(st):
         mine = [s for s in st if s.tracker_id in model.trackers]
-        nis, k = zip(*(held_out_nis(s, model) for s in mine)) if mine else ((np.zeros(0),), (np.zeros(0, int),))
-        speed = [s.speed if s.speed is not None else np.full(len(s.error), np.inf) for s in mine] or [np.zeros(0)]
-        return np.concatenate(nis), np.concatenate(k), np.concatenate(speed)
+        if not mine:  # a re-smoothed fold that predicted nothing
+            return np.zeros(0), np.zeros(0, int), np.zeros(0)
+        nis, k = zip(*(held_out_nis(s, model) for s in mine))
+        return np.concatenate(nis), np.concatenate(k), np.concatenate([s.speed for s in mine])
 
     nis0, components, speed = nis_and_speed(stats)
     # the moving group is the readings whose prediction the moving densities govern: a target at rest (below the
