@@ -57,6 +57,8 @@ _VEL = np.array(_LAYOUT.velocity_index, np.int64)
 _ACC = np.array(_LAYOUT.acceleration_index, np.int64)
 _CT_INDEX = MODELS["ct"]._kernel_index
 _BORDER_SLOTS = 8  # pose (6), latency, range offset
+#: an interval's density scale is rounded to 2^(j / SCALE_GRID): steps of 9 %, a few dozen classes per step
+SCALE_GRID = 8
 
 
 def batched_kinds() -> tuple[type, ...]:
@@ -828,6 +830,7 @@ class BatchProblem:
             np.ascontiguousarray(np.asarray(initial_states, float)[:len(times)])
         self.initial = BatchValues(states, points, gtsam.Values(parts.initial))
         self.interval_modes: list[str] = []
+        self.interval_scales: np.ndarray | None = None
         self._workspace: ArrowSystem | None = None
         if len(times):
             self.set_modes(interval_modes)
@@ -988,8 +991,13 @@ class BatchProblem:
                     roles.append(("b", self.border_offsets[key]))
             self._other_layout.append(roles)
 
-    def set_modes(self, interval_modes) -> None:
-        """The intervals' modes (before switch marking): the motion tables for them."""
+    def set_modes(self, interval_modes, interval_scales: np.ndarray | None = None) -> None:
+        """The intervals' modes (before switch marking): the motion tables for them.
+
+        ``interval_scales`` (one per interval, None: all 1): each interval's densities multiplied by its scale,
+        rounded to :data:`SCALE_GRID` steps in log2 so that intervals share classes (the Student-t process
+        noise's iteratively reweighted scales, :mod:`lt_graph.graph.heavy_motion`).  They stay until the
+        next call."""
         modes = list(interval_modes or [])
         if len(modes) != len(self.epoch_times) - 1:
             raise ValueError("one mode per interval")
@@ -997,14 +1005,24 @@ class BatchProblem:
         motion = self.motion
         marked = modes_with_switches(modes)
         steps = np.diff(self.epoch_times)
-        table: dict[tuple[str, float], int] = {}
+        if interval_scales is None:
+            grid = np.zeros(len(marked), np.int64)
+        else:
+            interval_scales = np.asarray(interval_scales, float)
+            if interval_scales.shape != (len(marked),) or not np.all(interval_scales > 0.0):
+                raise ValueError("one positive scale per interval")
+            grid = np.rint(np.log2(interval_scales) * SCALE_GRID).astype(np.int64)
+        self.interval_scales = None if interval_scales is None else np.exp2(grid / SCALE_GRID)
+        table: dict[tuple[str, float, int], int] = {}
         klass = np.empty(len(marked), np.int64)
         rows_k, rows_next, is_ct, dts = [], [], [], []
-        for k, (mode, dt) in enumerate(zip(marked, steps.tolist())):
-            c = table.get((mode, dt))
+        for k, (mode, dt, level) in enumerate(zip(marked, steps.tolist(), grid.tolist())):
+            c = table.get((mode, dt, level))
             if c is None:
-                c = table[(mode, dt)] = len(dts)
-                covariance = interval_covariance(mode, dt, motion.psd, turn_rate_psd=motion.turn_rate_psd,
+                c = table[(mode, dt, level)] = len(dts)
+                psd = motion.psd if level == 0 else \
+                    {name: value * 2.0 ** (level / SCALE_GRID) for name, value in motion.psd.items()}
+                covariance = interval_covariance(mode, dt, psd, turn_rate_psd=motion.turn_rate_psd,
                                                  sigma_idle=motion.sigma_idle, sigma_switch=motion.sigma_switch,
                                                  sigma_turn_switch=motion.sigma_turn_switch)
                 w = sqrt_information(covariance)

@@ -120,6 +120,14 @@ def smooth_batched(log: Log, scene: Scene, options):
                                                 options))
             result = optimize_batched(problem, result.values, params, overwrite=True)
             solves.append(result)
+    if options.noise is not None and options.noise.motion_dof is not None and n_epochs > 1:
+        from .heavy_motion import reweight_motion
+
+        reweighted = reweight_motion(problem, result.values, options.noise.motion_dof,
+                                     lambda p, v: optimize_batched(p, v, params, overwrite=True),
+                                     say=lambda m: _say(options, m))
+        solves.extend(reweighted)
+        result = solves[-1]
     values: BatchValues = result.values
     for solve in solves:  # one copy of the variables (a solve's own buffers would be a state array each)
         solve.values = values
@@ -132,7 +140,7 @@ def smooth_batched(log: Log, scene: Scene, options):
     if options.noise is not None and options.noise.dof is not None:
         # a Student-t's weights are no information: the marginals (and the residuals) of its expected one
         problem = noise_problem(log, scene, options, options.noise, values, problem.interval_modes, points=points,
-                                for_marginals=True)
+                                for_marginals=True, interval_scales=problem.interval_scales)
     if options.marginals:
         _say(options, "marginal covariances")
         marginals = structured_marginals(problem, values)
@@ -173,7 +181,7 @@ def _timing(noise) -> bool:
 
 
 def noise_problem(log: Log, scene: Scene, options, noise, values: BatchValues, modes, *, points=None,
-                  for_marginals: bool = False) -> BatchProblem:
+                  for_marginals: bool = False, interval_scales: np.ndarray | None = None) -> BatchProblem:
     """The batched problem of ``log`` under a :class:`~lt_graph.models.noise.NoiseModel`: each row's ``R``
     (its time-stamp term at the velocities of ``values.states``), the motion densities of ``noise``.
 
@@ -206,9 +214,12 @@ def noise_problem(log: Log, scene: Scene, options, noise, values: BatchValues, m
         else:
             covariances = covariances * (noise.dof / (noise.dof + p))
             robust, robust_k = "cauchy", float(np.sqrt(noise.dof + p))
-    return BatchProblem(log, scene, states if len(states) else None, modes if len(states) else None, motion,
-                        points, robust=robust, robust_k=robust_k, gap_epoch_s=options.gap_epoch_s,
-                        extra_epoch_times=options.extra_epoch_times, reading_covariances=covariances)
+    problem = BatchProblem(log, scene, states if len(states) else None, modes if len(states) else None, motion,
+                           points, robust=robust, robust_k=robust_k, gap_epoch_s=options.gap_epoch_s,
+                           extra_epoch_times=options.extra_epoch_times, reading_covariances=covariances)
+    if interval_scales is not None and len(states) > 1:
+        problem.set_modes(problem.interval_modes, interval_scales)
+    return problem
 
 
 def _row_epochs(log: Log, options):

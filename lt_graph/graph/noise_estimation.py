@@ -53,6 +53,7 @@ from numba import njit
 from scipy.optimize import minimize
 from scipy.special import gammaln
 
+from .heavy_motion import PSD_ROWS, effective_dof, fit_motion_dof, process_distances, reweight_motion
 from ..models.noise import COMPONENTS, NoiseModel, TrackerNoise, reading_distances, timing_directions
 from ..models.readings import instrument_of
 from ..types import Log, ParameterEstimate, Scene
@@ -64,7 +65,6 @@ __all__ = ["NoiseEstimate", "estimate_noise", "HEAVY_TAIL_LR", "reading_statisti
 HEAVY_TAIL_LR = 10.0
 #: the Student-t's dof searched in [MIN_DOF, MAX_DOF] (below 2.5 the covariance is barely finite)
 MIN_DOF, MAX_DOF = 2.5, 200.0
-PSD_ROWS = {"cv": 6, "ca": 9, "ct": 9, "rest": 6}
 #: readings the estimation works on; a longer log is estimated on its middle stretch of this many (the noise
 #: parameters' sigmas at this size are a few per mille: more readings buy no accuracy that matters, only time)
 ESTIMATION_READINGS = 200_000
@@ -420,6 +420,24 @@ def _resolution_floors(log: Log) -> dict[str, np.ndarray]:
         return {}
 
 
+def _motion_shape(problem, values, chain_cov, lag_cov) -> tuple[float, float, float]:
+    """The Student-t process noise's ``(nu, sigma, likelihood ratio)`` (:func:`~lt_graph.graph.heavy_motion.
+    fit_motion_dof`) on every interval's process distance, deflated by its redundancy ``(p - tr) / p``."""
+    d2, p = process_distances(problem, values)
+    motion = problem.evaluate_motion(values)
+    modes = np.array(motion["mode"])
+    keep = np.flatnonzero(p > 0)
+    jk, jn = motion["jacobian_k"], motion["jacobian_next"]
+    redundancy = np.ones(len(p))
+    for rows in np.unique(p[keep]):
+        k = keep[p[keep] == rows]
+        a, b = jk[k, :rows], jn[k, :rows]
+        trace = (np.einsum("nij,njk,nik->n", a, chain_cov[k], a) + np.einsum("nij,njk,nik->n", b, chain_cov[k + 1], b)
+                 + 2.0 * np.einsum("nij,njk,nik->n", b, lag_cov[k], a))
+        redundancy[k] = np.clip((rows - trace) / rows, 0.05, 1.0)
+    return fit_motion_dof(d2[keep] / redundancy[keep], p[keep], modes[keep], (MIN_DOF, MAX_DOF))
+
+
 def _motion_update(problem, values, chain_cov, lag_cov, psd: dict) -> dict[str, tuple[float, float, int]]:
     """Förstner's update per mode: ``{mode: (new q, sigma, n_intervals)}`` (module docstring)."""
     motion = problem.evaluate_motion(values)
@@ -445,7 +463,8 @@ def _motion_update(problem, values, chain_cov, lag_cov, psd: dict) -> dict[str, 
 
 def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto", timing: bool = True,
                    heavy_tails: str = "auto", max_iterations: int = 10, tolerance: float = 0.1,
-                   motion: bool = True, predictive: int = 2, match_densities: bool = True) -> NoiseEstimate:
+                   motion: bool = True, predictive: int = 2, match_densities: bool = True,
+                   motion_dof: float | str | None = "auto") -> NoiseEstimate:
     """Estimate the reading noise (and the motion densities) of ``log`` (module docstring).
 
     ``proportional``: the ``b d`` term (True / False / "auto": where the distances span a factor of 2);
@@ -491,6 +510,8 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
     model = _start_model(log, scene, base_options)
     say("noise estimation: a first smooth with the scene's noise")
     first = smooth(log, scene, replace(base_options, noise=model, progress=False))
+    if motion_dof not in ("auto", None):
+        model = replace(model, motion_dof=float(motion_dof))
     values = first.solves[-1].values
     modes = list(first.model.interval_modes) if len(values.states) > 1 else None
     params = SolverParams(max_iterations=base_options.max_iterations)
@@ -498,14 +519,25 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
     history: list[dict] = []
     covariances: dict[str, np.ndarray] = {}
     psd_sigma: dict[str, tuple[float, int]] = {}
+    shape_fit: dict[str, float] = {}
     stats = deflated = None
+    scales = None
     for iteration in range(max_iterations):
         current = replace(base_options, noise=model)
-        if iteration:
-            problem = noise_problem(log, scene, current, model, values, modes, points=_points(values, first))
-            values = optimize_batched(problem, values, params, overwrite=True).values
+        if model.motion_dof is None:
+            scales = None
+        if iteration or (model.motion_dof is not None and modes):
+            problem = noise_problem(log, scene, current, model, values, modes, points=_points(values, first),
+                                    interval_scales=scales)
+            if model.motion_dof is not None and modes:
+                solves = reweight_motion(problem, values, model.motion_dof,
+                                         lambda p, v: optimize_batched(p, v, params, overwrite=True), passes=1)
+                values = solves[-1].values if solves else values
+                scales = problem.interval_scales
+            else:
+                values = optimize_batched(problem, values, params, overwrite=True).values
         problem = noise_problem(log, scene, current, model, values, modes, points=_points(values, first),
-                                for_marginals=True)
+                                for_marginals=True, interval_scales=scales)
         system, _ = problem.linearize_factored(values, 0.0)
         chain_cov, lag_cov, point_cov, _ = joint_marginals(system)
         stats = reading_statistics(problem, values, chain_cov, point_cov)
@@ -520,11 +552,18 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
             for mode, (q, sq, n) in _motion_update(problem, values, chain_cov, lag_cov, used).items():
                 psd[mode] = q
                 psd_sigma[mode] = (sq, n)
-        new = NoiseModel(trackers, dof, psd or None)
+        shape = model.motion_dof
+        if motion and modes and motion_dof == "auto":
+            shape, shape_sigma, shape_lr = _motion_shape(problem, values, chain_cov, lag_cov)
+            if not (shape_lr > HEAVY_TAIL_LR and shape < 0.95 * MAX_DOF):
+                shape = None
+            shape_fit.update(sigma=shape_sigma, likelihood_ratio=shape_lr)
+        new = NoiseModel(trackers, dof, psd or None, shape)
         covariances = {s.tracker_id: _sandwich(s, deflated[s.tracker_id], layouts[s.tracker_id],
                                                trackers[s.tracker_id], dof) for s in stats}
         moved = _largest_move(model, new, layouts, covariances, psd_sigma)
         history.append({"iteration": iteration + 1, "largest_move_sigma": moved, "dof": dof,
+                        "motion_dof": shape,
                         "trackers": {t: _plain_noise(n) for t, n in trackers.items()}, "psd": dict(psd)})
         model = new
         say(f"noise estimation: iteration {iteration + 1}, largest change {moved:.3g} sigma")
@@ -548,7 +587,7 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
             trackers, dof = _fit_readings(stats, deflated, layouts, trackers, heavy_tails, model.dof)
             covariances = {s.tracker_id: _sandwich(s, deflated[s.tracker_id], layouts[s.tracker_id],
                                                    trackers[s.tracker_id], dof) for s in stats}
-            new = NoiseModel(trackers, dof, model.psd)
+            new = NoiseModel(trackers, dof, model.psd, model.motion_dof)
             moved = _largest_move(model, new, layouts, covariances, {})
             history.append({"iteration": len(history) + 1, "stage": "held-out", "largest_move_sigma": moved,
                             "dof": dof, "trackers": {t: _plain_noise(n) for t, n in trackers.items()},
@@ -570,7 +609,11 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
                 notes.append(f"the {group} densities ({', '.join(scale['modes'])}) were scaled by "
                              f"{scale['scale']:.3g} so that their held-out readings' mean NIS is their dof "
                              f"({scale['readings']} readings; innovation covariance matching)")
-    parameters = _named(model, layouts or {}, covariances, psd_sigma, stats or [], deflated or {})
+    parameters = _named(model, layouts or {}, covariances, psd_sigma, stats or [], deflated or {}, shape_fit)
+    if model.motion_dof is not None and "likelihood_ratio" in shape_fit:
+        notes.append(f"the process noise is Student-t with {model.motion_dof:.3g} degrees of freedom (likelihood "
+                     f"ratio {shape_fit['likelihood_ratio']:.3g} against the Gaussian): each interval's density "
+                     "is reweighted to its motion")
     return NoiseEstimate(model, parameters, floors, history, notes, time.perf_counter() - started)
 
 
@@ -595,14 +638,17 @@ def held_out_nis(stats: ReadingStatistics, model: NoiseModel) -> tuple[np.ndarra
     s_full = r + (stats.offset if stats.offset is not None else 0.0)
     d2 = np.full(len(stats.error), np.nan)
     k = np.zeros(len(stats.error), int)
+    share = np.zeros(len(stats.error))
     for comps, rows in stats.patterns():
         block = s_full[np.ix_(rows, comps, comps)]
         e = stats.error[np.ix_(rows, comps)]
         d2[rows] = np.einsum("ni,ni->n", e, np.linalg.solve(block, e[:, :, None])[:, :, 0])
         k[rows] = len(comps)
+        r_block = r[np.ix_(rows, comps, comps)]
+        share[rows] = 1.0 - np.trace(np.linalg.solve(block, r_block), axis1=1, axis2=2) / len(comps)
     out = np.full(len(d2), np.nan)
     ok = np.isfinite(d2) & (k > 0)
-    out[ok] = chi2_equivalent(d2[ok], k[ok], model.dof)
+    out[ok] = chi2_equivalent(d2[ok], k[ok], effective_dof(share[ok], model.dof, model.motion_dof))
     return out, k
 
 
@@ -847,7 +893,9 @@ def _plain_noise(noise: TrackerNoise) -> dict:
             "sigma_time_s": float(noise.sigma_time_s)}
 
 
-def _named(model: NoiseModel, layouts, covariances, psd_sigma, stats, deflated) -> list[ParameterEstimate]:
+def _named(model: NoiseModel, layouts, covariances, psd_sigma, stats, deflated, shape_fit=None
+           ) -> list[ParameterEstimate]:
+    shape_fit = shape_fit or {}
     out = []
     for t, layout in layouts.items():
         noise = model.trackers[t]
@@ -894,4 +942,9 @@ def _named(model: NoiseModel, layouts, covariances, psd_sigma, stats, deflated) 
                                          reason="the Student-t shape (one for the log's trackers): no sigma estimated"))
     for mode, (sq, _) in sorted(psd_sigma.items()):
         out.append(ParameterEstimate(f"motion.psd.{mode}", float(model.psd[mode]), float(sq)))
+    if model.motion_dof is not None:
+        sq = shape_fit.get("sigma")
+        out.append(ParameterEstimate("motion.dof", float(model.motion_dof),
+                                     float(sq) if sq is not None and np.isfinite(sq) else None,
+                                     reason=None if sq is not None and np.isfinite(sq) else "given, not estimated"))
     return out

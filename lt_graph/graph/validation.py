@@ -74,6 +74,7 @@ from scipy import stats
 
 from ..progress import stage
 from ..types import Log, Scene
+from .heavy_motion import effective_dof
 
 __all__ = ["validate", "held_out_check", "ValidationResult", "fold_split", "nis_statistics", "verdict_of",
            "predict_held_out", "BANDS", "FORMAT"]
@@ -129,15 +130,21 @@ def fold_split(log: Log, folds: int) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------------------- numbers
 
-def chi2_equivalent(d2: np.ndarray, dof: np.ndarray, nu: float | None) -> np.ndarray:
+def chi2_equivalent(d2: np.ndarray, dof: np.ndarray, nu) -> np.ndarray:
     """The NIS of each ``d2`` (module docstring): ``d2`` itself for Gaussian readings; for Student-t readings
-    with ``nu`` degrees of freedom ``chi2.isf(F.sf(d2 / p, p, nu), p)``."""
+    with ``nu`` degrees of freedom ``chi2.isf(F.sf(d2 / p, p, nu), p)``.  ``nu``: one for all, or one per
+    reading (:func:`lt_graph.graph.heavy_motion.effective_dof`; ``inf`` for a Gaussian one)."""
     d2 = np.asarray(d2, float)
-    if nu is None or not np.isfinite(nu):
+    if nu is None:
         return d2.copy()
-    p = np.asarray(dof, float)
-    tail = np.clip(stats.f.sf(d2 / p, p, float(nu)), 1e-300, 1.0)
-    return stats.chi2.isf(tail, p)
+    nu = np.broadcast_to(np.asarray(nu, float), d2.shape)
+    out = d2.copy()
+    t = np.isfinite(nu)
+    if t.any():
+        p = np.broadcast_to(np.asarray(dof, float), d2.shape)[t]
+        tail = np.clip(stats.f.sf(d2[t] / p, p, nu[t]), 1e-300, 1.0)
+        out[t] = stats.chi2.isf(tail, p)
+    return out
 
 
 def _summary(nis: np.ndarray, d2: np.ndarray, dof: int) -> dict:
@@ -271,6 +278,7 @@ class ValidationResult:
     held_out_every: int | None = None
     fold_seconds: list = field(default_factory=list)
     noise_model: object = field(default=None, repr=False)
+    motion_dof: float | None = None
 
     @property
     def n(self) -> int:
@@ -283,6 +291,7 @@ class ValidationResult:
                 "d2_mean", "d2_median", "d2_p95", "mean_sigma")
         out = {"format": FORMAT, **{k: s[k] for k in keys}, "verdict": self.verdict, "reason": self.reason,
                "folds": int(self.folds), "noise": self.noise, "noise_dof": self.noise_dof,
+               "motion_dof": self.motion_dof,
                "bands": {name: {k: b[k] for k in keys} | {"speed_m_s": [low, None if not np.isfinite(high)
                                                                            else high]}
                          for (name, low, high), b in zip(BANDS, (s["bands"][n] for n, _, _ in BANDS))},
@@ -401,6 +410,7 @@ def _run(log: Log, scene: Scene, split: np.ndarray, fold_ids, folds: int, noise,
     elif _has_noise_option():
         base = replace(base, noise=None)
     nu = getattr(model, "dof", None)
+    motion_nu = getattr(model, "motion_dof", None)
     parts, fold_seconds = [], []
     for f in fold_ids:
         fold_start = time.perf_counter()
@@ -420,20 +430,21 @@ def _run(log: Log, scene: Scene, split: np.ndarray, fold_ids, folds: int, noise,
         prediction["fold"] = np.full(len(prediction["row"]), f, np.int64)
         parts.append(prediction)
         fold_seconds.append(time.perf_counter() - fold_start)
-    keys = ("row", "fold", "dof", "d2", "speed_m_s")
+    keys = ("row", "fold", "dof", "d2", "speed_m_s", "share")
     joined = {k: np.concatenate([p[k] for p in parts]) if parts else np.zeros(0) for k in keys}
     order = np.argsort(joined["row"], kind="stable")
     joined = {k: v[order] for k, v in joined.items()}
     row = joined["row"].astype(np.int64)
     dof = joined["dof"].astype(np.int64)
-    nis = chi2_equivalent(joined["d2"], dof, nu)
+    nis = chi2_equivalent(joined["d2"], dof, effective_dof(joined["share"], nu, motion_nu))
     statistics = nis_statistics(nis, joined["d2"], dof, joined["speed_m_s"])
     verdict, reason = verdict_of(statistics)
     return ValidationResult(row, joined["fold"].astype(np.int64), log.time_s[row], log.tracker[row], dof,
                             joined["d2"], nis, joined["speed_m_s"], statistics, verdict, reason, folds, label,
                             None if nu is None else float(nu), int((split < 0).sum()),
                             time.perf_counter() - start, Path(log.source).name if log.source else "log",
-                            fold_seconds=fold_seconds, noise_model=model)
+                            fold_seconds=fold_seconds, noise_model=model,
+                            motion_dof=None if motion_nu is None else float(motion_nu))
 
 
 # ----------------------------------------------------------------------------------------------- prediction
@@ -480,22 +491,23 @@ def predict_held_out(result, held: Log, scene: Scene, noise_model=None, options=
     covariances = _held_out_covariances(held, scene, noise_model, velocity)
 
     done = np.zeros(len(held), bool)
-    out = {"index": [], "dof": [], "d2": []}
+    out = {"index": [], "dof": [], "d2": [], "share": []}
     innovations = {}
     if states is not None:
         batched = _predict_batched(result, held, scene, values, covariances, noise_model, options, innovations)
         if batched is not None:
-            index, dof, d2 = batched
+            index, dof, d2, share = batched
             done[index] = True
-            out["index"].append(index), out["dof"].append(dof), out["d2"].append(d2)
+            out["index"].append(index), out["dof"].append(dof), out["d2"].append(d2), out["share"].append(share)
     rest = np.flatnonzero(~done)
     if len(rest):
-        index, dof, d2 = _predict_gtsam(result, held, scene, rest, covariances, held_epoch, options)
-        out["index"].append(index), out["dof"].append(dof), out["d2"].append(d2)
+        index, dof, d2, share = _predict_gtsam(result, held, scene, rest, covariances, held_epoch, options)
+        out["index"].append(index), out["dof"].append(dof), out["d2"].append(d2), out["share"].append(share)
     index = np.concatenate(out["index"]).astype(np.int64)
     order = np.argsort(index)
     prediction = {"index": index[order], "dof": np.concatenate(out["dof"]).astype(np.int64)[order],
                   "d2": np.concatenate(out["d2"])[order], "speed_m_s": speed[index[order]],
+                  "share": np.concatenate(out["share"])[order],
                   "velocity_m_s": velocity[index[order]]}
     if innovations and not len(rest):  # the raw innovations (noise estimation, lt_graph.graph.noise_estimation)
         at = np.argsort(innovations["index"])
@@ -504,10 +516,13 @@ def predict_held_out(result, held: Log, scene: Scene, noise_model=None, options=
     return prediction
 
 
-def _mahalanobis(whitened: np.ndarray, s_whitened: np.ndarray, present: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(dof, d2)`` per row over its present components: ``e_w^T S_w^-1 e_w``."""
+def _mahalanobis(whitened: np.ndarray, s_whitened: np.ndarray, present: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(dof, d2, share)`` per row over its present components: ``e_w^T S_w^-1 e_w`` and the path's share of
+    the prediction's covariance, ``1 - tr(S_w^-1) / dof`` (``S_w = I + A P A^T`` whitened by ``R``)."""
     n = len(whitened)
     d2 = np.empty(n)
+    share = np.zeros(n)
     dof = present.sum(axis=1).astype(np.int64)
     patterns, inverse = np.unique(present, axis=0, return_inverse=True)
     for p, pattern in enumerate(patterns):
@@ -516,11 +531,13 @@ def _mahalanobis(whitened: np.ndarray, s_whitened: np.ndarray, present: np.ndarr
         e = whitened[np.ix_(rows, idx)]
         s = s_whitened[np.ix_(rows, idx, idx)]
         d2[rows] = np.einsum("ni,ni->n", e, np.linalg.solve(s, e[:, :, None])[:, :, 0])
-    return dof, d2
+        if len(idx):
+            share[rows] = 1.0 - np.trace(np.linalg.inv(s), axis1=1, axis2=2) / len(idx)
+    return dof, d2, share
 
 
 def _predict_batched(result, held: Log, scene: Scene, values, covariances, noise_model, options, innovations=None):
-    """The batched engine's prediction: ``(index, dof, d2)`` of the rows it evaluates, None when the fold's
+    """The batched engine's prediction: ``(index, dof, d2, share)`` of the rows it evaluates, None when the fold's
     elimination cannot give the marginals (the caller then takes the GTSAM route).  ``innovations`` (a dict)
     receives the rows' unwhitened ``error`` (n, 3), the prediction's own covariance ``predicted``
     (``J P J^T``, n x 3 x 3, without the reading noise) and ``present``."""
@@ -537,7 +554,7 @@ def _predict_batched(result, held: Log, scene: Scene, values, covariances, noise
 
         problem = noise_problem(problem.log, scene, options, noise_model, values, problem.interval_modes,
                                 points={j: values.points[i] for j, i in problem.point_index.items()},
-                                for_marginals=True)
+                                for_marginals=True, interval_scales=problem.interval_scales)
     try:
         system, _ = problem.linearize_factored(values, 0.0)
         chain, points, border = system.marginals(_STATE_BLOCK)
@@ -558,7 +575,7 @@ def _predict_batched(result, held: Log, scene: Scene, values, covariances, noise
         raise ValueError("the held-out readings' unknowns differ from the fold's")
     held_values = BatchValues(values.states, np.array([point_values[int(j)] for j in sorted(
         target.point_index, key=target.point_index.get)]).reshape(-1, 3), values.border)
-    index, dofs, d2s = [], [], []
+    index, dofs, d2s, shares = [], [], [], []
     raw_error, raw_predicted, raw_present = [], [], []
     for group in target.groups:
         evaluated = target.evaluate(group, held_values)
@@ -586,18 +603,19 @@ def _predict_batched(result, held: Log, scene: Scene, values, covariances, noise
                 predicted += np.einsum("nij,jk,nlk->nil", jb, p_border, jb)
             raw_error.append(evaluated["error"]), raw_predicted.append(predicted), raw_present.append(group.present > 0)
         s += np.eye(3)[None]
-        dof, d2 = _mahalanobis(np.where(group.present > 0, evaluated["whitened"], 0.0), s, group.present > 0)
-        index.append(group.rows), dofs.append(dof), d2s.append(d2)
+        dof, d2, share = _mahalanobis(np.where(group.present > 0, evaluated["whitened"], 0.0), s,
+                                      group.present > 0)
+        index.append(group.rows), dofs.append(dof), d2s.append(d2), shares.append(share)
     if not index:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
     if innovations is not None:
         innovations.update(index=np.concatenate(index), error=np.concatenate(raw_error),
                            predicted=np.concatenate(raw_predicted), present=np.concatenate(raw_present))
-    return np.concatenate(index), np.concatenate(dofs), np.concatenate(d2s)
+    return np.concatenate(index), np.concatenate(dofs), np.concatenate(d2s), np.concatenate(shares)
 
 
 def _predict_gtsam(result, held: Log, scene: Scene, rows: np.ndarray, covariances, held_epoch, options):
-    """``(index, dof, d2)`` of ``rows`` of ``held`` by their GTSAM reading factors at the fold's solution and
+    """``(index, dof, d2, share)`` of ``rows`` of ``held`` by their GTSAM reading factors at the fold's solution and
     the exact joint marginal of each factor's keys (:class:`lt_graph.graph.marginals.Marginals`)."""
     from .build import STATE_MODEL, reading_factor, scene_unknowns
     from .marginals import Marginals
@@ -607,7 +625,7 @@ def _predict_gtsam(result, held: Log, scene: Scene, rows: np.ndarray, covariance
     marginals = Marginals(model.graph, values)
     parts = scene_unknowns(scene, values)
     readings = held.readings()
-    dofs, d2s = np.empty(len(rows), np.int64), np.empty(len(rows))
+    dofs, d2s, shares = np.empty(len(rows), np.int64), np.empty(len(rows)), np.empty(len(rows))
     cache: dict = {}
     for i, row in enumerate(rows.tolist()):
         setup = parts.tracker(held.tracker_ids[int(held.tracker[row])])
@@ -630,4 +648,5 @@ def _predict_gtsam(result, held: Log, scene: Scene, rows: np.ndarray, covariance
         s = np.eye(len(b)) + a @ joint @ a.T
         dofs[i] = len(b)
         d2s[i] = float(b @ np.linalg.solve(s, b))
-    return rows, dofs, d2s
+        shares[i] = 1.0 - float(np.trace(np.linalg.inv(s))) / len(b)
+    return rows, dofs, d2s, shares

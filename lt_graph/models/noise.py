@@ -18,7 +18,8 @@ dof/2)``; Lange, Little & Taylor 1989), for the heavy tails real logs show.
 
 A :class:`NoiseModel` also carries the motion densities it was estimated with (``psd``, replacing the
 scene's ``[motion] psd`` and the smoother's jerk floor), so that a smooth with it is the model the
-estimate describes.  :mod:`lt_graph.graph.noise_estimation` estimates one from a log.
+estimate describes, and with ``motion_dof`` a Student-t process noise of that many degrees of freedom
+(each interval's density a scale mixture, :mod:`lt_graph.graph.heavy_motion`).  :mod:`lt_graph.graph.noise_estimation` estimates one from a log.
 """
 
 from __future__ import annotations
@@ -68,11 +69,13 @@ class TrackerNoise:
 @dataclass(frozen=True)
 class NoiseModel:
     """Every tracker's :class:`TrackerNoise` (trackers not named keep the scene's sigmas), the Student-t
-    ``dof`` of the readings (None: Gaussian) and the motion densities ``psd`` (None: the scene's)."""
+    ``dof`` of the readings (None: Gaussian), the motion densities ``psd`` (None: the scene's) and the
+    Student-t ``motion_dof`` of the process noise (None: Gaussian)."""
 
     trackers: Mapping[str, TrackerNoise] = field(default_factory=dict)
     dof: float | None = None
     psd: Mapping[str, float] | None = None
+    motion_dof: float | None = None
 
     def reading_covariances(self, log: Log, scene: Scene, velocity_m_s: np.ndarray | None = None,
                             base: np.ndarray | None = None) -> np.ndarray:
@@ -165,8 +168,8 @@ def timing_directions(tracker, readings: np.ndarray, velocity_m_s: np.ndarray) -
 
 def is_noise_parameter(name: str) -> bool:
     """Whether a ``parameters.json`` name is a noise estimate's (``T1.sigma_range_m``, ``T1.sigma_time_s``,
-    ``T1.noise_dof``, ``motion.psd.ca``, ...), not an instrument unknown."""
-    if name.startswith("motion.psd."):
+    ``T1.noise_dof``, ``motion.psd.ca``, ``motion.dof``, ...), not an instrument unknown."""
+    if name.startswith("motion.psd.") or name == "motion.dof":
         return True
     quantity = name.split(".", 1)[-1]
     return quantity.startswith("sigma_") or quantity == "noise_dof"
@@ -174,7 +177,7 @@ def is_noise_parameter(name: str) -> bool:
 
 def noise_model_from_parameters(parameters, scene: Scene) -> NoiseModel | None:
     """The :class:`NoiseModel` a ``parameters.json`` of an estimate holds (``T1.sigma_range_m``,
-    ``T1.sigma_range_m_per_m``, ``T1.sigma_time_s``, ``T1.noise_dof``, ``motion.psd.ca``, ...), for a later
+    ``T1.sigma_range_m_per_m``, ``T1.sigma_time_s``, ``T1.noise_dof``, ``motion.psd.ca``, ``motion.dof``, ...), for a later
     smooth or replay; None when it holds no noise estimate.  Components it does not name keep the scene's."""
     values = {p.name: p.value for p in parameters.parameters if not np.ndim(p.value)}
     trackers: dict[str, TrackerNoise] = {}
@@ -196,4 +199,5 @@ def noise_model_from_parameters(parameters, scene: Scene) -> NoiseModel | None:
     psd = {m: float(values[f"motion.psd.{m}"]) for m in ("cv", "ca", "ct", "rest") if f"motion.psd.{m}" in values}
     if not trackers and not psd:
         return None
-    return NoiseModel(trackers, dof, psd or None)
+    motion_dof = float(values["motion.dof"]) if "motion.dof" in values else None
+    return NoiseModel(trackers, dof, psd or None, motion_dof)

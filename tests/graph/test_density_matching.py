@@ -39,8 +39,8 @@ def test_held_out_nis_against_an_independent_computation():
     noise = TrackerNoise((5e-6, 2e-6, 3e-6), (1e-6, 0.0, 0.0), 1e-4)
     st = ReadingStatistics("T1", "spherical", error, present, np.zeros((n, 3, 3)), distance, direction,
                            offset=offset)
-    for dof in (None, 4.5):
-        nis, k = held_out_nis(st, NoiseModel({"T1": noise}, dof, None))
+    for dof, motion_dof in ((None, None), (4.5, None), (None, 3.0), (4.5, 3.0)):
+        nis, k = held_out_nis(st, NoiseModel({"T1": noise}, dof, None, motion_dof))
         for i in range(n):
             c = np.flatnonzero(present[i])
             sigma = np.array(noise.floor) + np.array(noise.per_metre) * distance[i]
@@ -48,7 +48,11 @@ def test_held_out_nis_against_an_independent_computation():
             s = (r + offset[i])[np.ix_(c, c)]
             d2 = float(error[i, c] @ np.linalg.inv(s) @ error[i, c])
             p = len(c)
-            expected = d2 if dof is None else stats.chi2.isf(stats.f.sf(d2 / p, p, dof), p)
+            # Welch-Satterthwaite (GUM G.2b) over the path's share of S and the reading's
+            path_share = np.trace(np.linalg.inv(s) @ offset[i][np.ix_(c, c)]) / p
+            inverse = (0.0 if dof is None else (1 - path_share) ** 2 / dof) \
+                + (0.0 if motion_dof is None else path_share ** 2 / motion_dof)
+            expected = d2 if inverse == 0.0 else stats.chi2.isf(stats.f.sf(d2 / p, p, 1.0 / inverse), p)
             assert k[i] == p
             assert nis[i] == pytest.approx(expected, rel=1e-9)
 
@@ -67,7 +71,8 @@ def test_densities_far_too_small_are_matched_back_to_a_held_out_nis_of_three():
     scales them up and brings it back near 3."""
     sim = simulate("cube", seed=1002, rate_scale=0.03)
     options = SmootherOptions(progress=False)
-    model = estimate_noise(sim.log, sim.scene, options, predictive=0, max_iterations=3).model
+    model = estimate_noise(sim.log, sim.scene, options, predictive=0, max_iterations=3,
+                           motion_dof=None).model  # a Gaussian motion: its NIS answers the densities fully
     low = replace(model, psd={m: (q * 0.25 if m != "rest" else q) for m, q in model.psd.items()})
     before, n = _moving_mean(sim.log, sim.scene, options, low)
     matched, info = matched_density_scales(sim.log, sim.scene, options, low,
