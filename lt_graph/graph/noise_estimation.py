@@ -33,6 +33,12 @@ iterations because the deflated residuals are unbiased at any current value (EM'
 rate of the leverages instead).  The Student-t is taken when it beats the Gaussian by a likelihood ratio
 above :data:`HEAVY_TAIL_LR` (its ``dof`` an extra unknown; one ``dof`` shared by the log's trackers).
 
+The process noise gets the same choice (``motion_dof``): a Student-t motion (Aravkin, Burke & Pillonetto
+2014; :mod:`lt_graph.graph.heavy_motion`) whose shape is the profile-likelihood fit of the intervals'
+redundancy-deflated process distances, kept by the same likelihood-ratio rule.  Each iteration then takes
+one reweighting pass of the intervals' densities before its variance components (EM over the scale
+mixture's latent scales and the densities together), so that the densities are those of the scale mixture.
+
 A log's resolution is a floor of its noise: each column's quantisation step (:mod:`lt_graph.io.resolution`)
 bounds ``a_c`` below by ``step / sqrt(12)`` (uniform rounding), stated in the result.
 
@@ -472,7 +478,9 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
     likelihood ratio says so), "gaussian" or "student"; iterations stop when every unknown moved less than
     ``tolerance`` of its sigma; ``predictive``: rounds of the held-out refinement of the readings' noise
     (:func:`predictive_statistics`, two folds of five each round; 0: none); ``match_densities``: after them,
-    the motion densities scaled to the held-out innovations (:func:`matched_density_scales`).  ``options``: the :class:`~lt_graph.graph.smoother.SmootherOptions` of the
+    the motion densities scaled to the held-out innovations (:func:`matched_density_scales`); ``motion_dof``:
+    the process noise's Student-t shape, "auto" (estimated, kept when the likelihood ratio says so), a number
+    (held) or None (Gaussian motion).  ``options``: the :class:`~lt_graph.graph.smoother.SmootherOptions` of the
     smooths (the batched engine).  One full smooth (IMM front end, modes) with the scene's noise, then each
     iteration re-solves with the modes held (a mode sequence that followed every density would feed back
     into them) from the last solution.
@@ -595,6 +603,11 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
             model = new
             if moved < tolerance:
                 break
+        else:
+            if held_out and match_densities and motion and modes and model.psd:
+                # the innovations were predicted under the noise before the last refit: the density match
+                # needs them under the model it scales (its other two points are smoothed with that model)
+                held_out = predictive_statistics(log, scene, base_options, model)
         if match_densities and motion and modes and model.psd and held_out:
             say("noise estimation: the motion densities matched to the held-out innovations")
             model, matched = matched_density_scales(log, scene, base_options, model, held_out)
