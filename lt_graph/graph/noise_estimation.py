@@ -64,7 +64,7 @@ from ..models.noise import COMPONENTS, NoiseModel, TrackerNoise, reading_distanc
 from ..models.readings import instrument_of
 from ..types import Log, ParameterEstimate, Scene
 
-__all__ = ["NoiseEstimate", "estimate_noise", "HEAVY_TAIL_LR", "reading_statistics", "fit_reading_noise"]
+__all__ = ["NoiseEstimate", "estimate_noise", "iterated_density_match", "HEAVY_TAIL_LR", "reading_statistics", "fit_reading_noise"]
 
 #: 2 (log L_t - log L_Gauss) above which the Student-t replaces the Gaussian (its one extra unknown's
 #: chi-square(1) at p = 0.0016, conservative for the many readings of a log)
@@ -609,19 +609,27 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
                 # needs them under the model it scales (its other two points are smoothed with that model)
                 held_out = predictive_statistics(log, scene, base_options, model)
         if match_densities and motion and modes and model.psd and held_out:
+            total: dict[str, dict] = {}
             say("noise estimation: the motion densities matched to the held-out innovations")
-            model, matched = matched_density_scales(log, scene, base_options, model, held_out)
-            for group, scale in matched.items():
-                history.append({"iteration": len(history) + 1, "stage": "held-out density match", "group": group,
-                                "largest_move_sigma": abs(math.log(scale["scale"])) / scale["log_sigma"],
-                                **scale, "psd": dict(model.psd)})
-                for m in scale["modes"]:
-                    if m in psd_sigma:  # the matched density's sigma: Förstner's, scaled, and the scale's own
-                        sq, n = psd_sigma[m]
-                        psd_sigma[m] = (math.hypot(sq * scale["scale"], model.psd[m] * scale["log_sigma"]), n)
-                notes.append(f"the {group} densities ({', '.join(scale['modes'])}) were scaled by "
-                             f"{scale['scale']:.3g} so that their held-out readings' mean NIS is their dof "
-                             f"({scale['readings']} readings; innovation covariance matching)")
+            model, rounds = iterated_density_match(log, scene, base_options, model, held_out)
+            for round_, (matched, psd_after) in enumerate(rounds):
+                for group, scale in matched.items():
+                    history.append({"iteration": len(history) + 1, "stage": "held-out density match",
+                                    "group": group, "round": round_ + 1,
+                                    "largest_move_sigma": abs(math.log(scale["scale"])) / scale["log_sigma"],
+                                    **scale, "psd": psd_after})
+                    for m in scale["modes"]:
+                        if m in psd_sigma:  # the matched density's sigma: Förstner's, scaled, and the scale's own
+                            sq, n = psd_sigma[m]
+                            psd_sigma[m] = (math.hypot(sq * scale["scale"], psd_after[m] * scale["log_sigma"]), n)
+                    seen = total.setdefault(group, {"scale": 1.0, "modes": scale["modes"], "rounds": 0})
+                    seen.update(scale=seen["scale"] * scale["scale"], readings=scale["readings"],
+                                rounds=seen["rounds"] + 1)
+            for group, seen in total.items():
+                notes.append(f"the {group} densities ({', '.join(seen['modes'])}) were scaled by "
+                             f"{seen['scale']:.3g} so that their held-out readings' mean NIS is their dof "
+                             f"({seen['readings']} readings, {seen['rounds']} round(s); innovation covariance "
+                             "matching)")
     parameters = _named(model, layouts or {}, covariances, psd_sigma, stats or [], deflated or {}, shape_fit)
     if model.motion_dof is not None and "likelihood_ratio" in shape_fit:
         notes.append(f"the process noise is Student-t with {model.motion_dof:.3g} degrees of freedom (likelihood "
@@ -638,6 +646,9 @@ MIN_MATCH_READINGS = 30
 #: below it the readings' own noise decides their predictions, and a large change of the densities for a small
 #: change of the NIS would be paid where they do matter, at the motion onsets (docs/noise.md)
 MIN_RESPONSE = 0.1
+#: rounds of the density match at most: a round whose scale reaches its clamp (the line's extrapolation,
+#: ``SCALE_STEP`` twice) is followed by another from there
+MATCH_ROUNDS = 3
 
 
 def held_out_nis(stats: ReadingStatistics, model: NoiseModel) -> tuple[np.ndarray, np.ndarray]:
@@ -684,7 +695,8 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
 
     The mean NIS at ``s = 1 / 1.6, 1, 1.6`` (``stats`` the one at 1; the others each smooth the two folds
     again, both groups' densities scaled together) is fitted by a line in ``(log s, log mean)`` and solved
-    for ``log dof``, clamped to ``[1/1.6^2, 1.6^2]``; the log-scale's sigma follows from the mean's sampling
+    for ``log dof``, clamped to ``[1/1.6^2, 1.6^2]`` (:func:`estimate_noise` goes on from a clamped scale, at most
+    :data:`MATCH_ROUNDS` rounds); the log-scale's sigma follows from the mean's sampling
     sigma ``sqrt(2 dof / n)`` through the line's slope.  Returns ``(model, {group: scale dict})``."""
     from .validation import BANDS
 
@@ -743,6 +755,23 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
         out[group] = {"scale": math.exp(u_best), "log_sigma": log_sigma, "modes": groups[group], "readings": n,
                       "mean_nis": {f"{math.exp(u):.4g}": float(v) for u, v in zip(us, means)}}
     return (at({g: chosen.get(g, 0.0) for g in groups}) if chosen else model), out
+
+
+def iterated_density_match(log: Log, scene: Scene, options, model: NoiseModel, stats: list[ReadingStatistics],
+                           rounds: int = MATCH_ROUNDS) -> tuple[NoiseModel, list[dict]]:
+    """:func:`matched_density_scales` in rounds: a round whose scale reached the clamp of the line's
+    extrapolation (``SCALE_STEP`` twice: the densities were more than 2.56x off) is followed by another from
+    there, with the held-out innovations predicted anew under the scaled model, at most ``rounds``.  Returns
+    ``(model, [each round's ({group: scale dict}, the densities after it)])``."""
+    out = []
+    for round_ in range(rounds):
+        model, matched = matched_density_scales(log, scene, options, model, stats)
+        out.append((matched, dict(model.psd)))
+        if not any(abs(math.log(v["scale"])) >= 2.0 * SCALE_STEP * (1.0 - 1e-9) for v in matched.values()):
+            break
+        if round_ + 1 < rounds:
+            stats = predictive_statistics(log, scene, options, model)
+    return model, out
 
 
 def _middle_window(log: Log, readings: int) -> Log:

@@ -16,6 +16,7 @@ from scipy import stats
 from lt_graph.graph.noise_estimation import (
     ReadingStatistics,
     estimate_noise,
+    iterated_density_match,
     held_out_nis,
     matched_density_scales,
     predictive_statistics,
@@ -84,6 +85,26 @@ def test_densities_far_too_small_are_matched_back_to_a_held_out_nis_of_three():
     after, _ = _moving_mean(sim.log, sim.scene, options, matched)
     assert abs(after - 3.0) < 5 * np.sqrt(6.0 / n) + 0.15 * 3.0
     assert abs(after - 3.0) < abs(before - 3.0) / 2
+
+
+def test_densities_more_than_the_clamp_off_are_matched_in_rounds():
+    """Moving densities a tenth of the estimate's: one round's scale stops at its clamp (1.6^2), the next goes on
+    from there, and the held-out NIS comes back near 3, nearer than after the first round."""
+    sim = simulate("cube", seed=1002, rate_scale=0.03)
+    options = SmootherOptions(progress=False)
+    model = estimate_noise(sim.log, sim.scene, options, predictive=0, max_iterations=3, motion_dof=None).model
+    low = replace(model, psd={m: (q * 0.1 if m != "rest" else q) for m, q in model.psd.items()})
+    stats = predictive_statistics(sim.log, sim.scene, options, low)
+    once, _ = matched_density_scales(sim.log, sim.scene, options, low, stats)
+    matched, rounds = iterated_density_match(sim.log, sim.scene, options, low, stats)
+    assert rounds[0][0]["moving"]["scale"] == pytest.approx(1.6 ** 2)
+    assert len(rounds) >= 2
+    total = np.prod([r["moving"]["scale"] for r, _ in rounds if "moving" in r])
+    assert matched.psd["ca"] == pytest.approx(low.psd["ca"] * total)
+    after_once, n = _moving_mean(sim.log, sim.scene, options, once)
+    after, _ = _moving_mean(sim.log, sim.scene, options, matched)
+    assert abs(after - 3.0) < 5 * np.sqrt(6.0 / n) + 0.15 * 3.0
+    assert abs(after - 3.0) < abs(after_once - 3.0)
 
 
 def test_a_log_whose_readings_decide_their_predictions_keeps_its_densities():
