@@ -29,9 +29,45 @@ _MEANING = {
 }
 
 
+#: what to try when a speed band fails (the others pass): the causes measured on the real T-Probe stream and the
+#: simulations (docs/noise.md)
+_BAND_ADVICE = {
+    ("rest", "sigmas too large"): "At rest the predictions are too wide: the stand-stills carry a moving mode's "
+                                  "density. The rest mode (--rest-speed M_S, rest_speed_m_s=) gives them a density "
+                                  "of their own, estimated with --noise estimate.",
+    ("slow", "sigmas too large"): "In the slow band the predictions are too wide: gentle stretches carry a density "
+                                  "fitted on livelier motion. With the rest mode, a higher --rest-speed gives the "
+                                  "gentle stretches next to the stand-stills the rest density (0.02 m/s on the real "
+                                  "T-Probe stream, docs/noise.md).",
+    ("rest", "tails heavier than the model"): "At rest a few predictions are far off: the stand-stills' vibration "
+                                              "comes and goes. --noise estimate fits a Student-t process noise "
+                                              "where the data call for it.",
+}
+
+
+def failing_band(result) -> tuple[str, str] | None:
+    """``(band, diagnosis)`` of the speed band that fails when the overall numbers pass (the one
+    :func:`lt_graph.graph.validation.verdict_of` names), else None."""
+    from ..graph.validation import MIN_BAND, _diagnosis
+
+    s = result.statistics
+    if not s.get("n") or _diagnosis(s) is not None:
+        return None
+    failing = [(name, band, d) for name, band in s["bands"].items() if band["n"] >= MIN_BAND
+               and (d := _diagnosis(band)) is not None]
+    if not failing:
+        return None
+    name, _, d = max(failing, key=lambda item: abs(item[1]["nis_mean"] / item[1]["dof"] - 1.0))
+    return name, d
+
+
 def verdict_words(result) -> str:
-    """The verdict with what it means and the numbers behind it."""
-    return f"Verdict: {result.verdict}. {_MEANING.get(result.verdict, '')} ({result.reason}.)"
+    """The verdict with what it means and the numbers behind it, and for a failing speed band what to try."""
+    text = f"Verdict: {result.verdict}. {_MEANING.get(result.verdict, '')} ({result.reason}.)"
+    band = failing_band(result)
+    if band is not None and band in _BAND_ADVICE:
+        text += " " + _BAND_ADVICE[band]
+    return text
 
 
 def numbers_rows(result) -> list[list]:
