@@ -38,6 +38,20 @@ def anees_band(n_epochs: int, d: int = 3, correlation_epochs: float = 1.0) -> tu
     return float(stats.chi2.ppf(0.025, d * m) / m), float(stats.chi2.ppf(0.975, d * m) / m)
 
 
+def batch_means_band(nees: np.ndarray, batches: int = 20, d: int = 3) -> tuple[float, float, float]:
+    """``(low, high, correlation_epochs)``: the 95 % band of a run's mean NEES about ``d`` from the run's own
+    scatter, by non-overlapping batch means (Flegal & Jones 2010, "Batch means and spectral variance estimators
+    in MCMC", Ann. Stat. 38): ``d -+ t(0.975, B - 1) sd(batch means) / sqrt(B)``.  The smoother's errors are
+    correlated over as long as its motion density lets it average, which the density estimate sets: the
+    band is measured, not assumed.  ``correlation_epochs`` is the implied ``n var(mean) / var(nees)``."""
+    nees = np.asarray(nees, float)
+    size = len(nees) // batches
+    means = nees[:size * batches].reshape(batches, size).mean(axis=1)
+    half = float(stats.t.ppf(0.975, batches - 1) * means.std(ddof=1) / np.sqrt(batches))
+    correlation = float(size * means.var(ddof=1) / max(nees.var(), 1e-300))
+    return d - half, d + half, correlation
+
+
 def levels(readings: int, seeds=(11, 12, 13)) -> list[list]:
     import lt_graph as lt
     from lt_graph.graph.smoother import SmootherOptions, consistency
@@ -58,9 +72,11 @@ def levels(readings: int, seeds=(11, 12, 13)) -> list[list]:
                            (est.value - true[name]) / est.sigma))
         nees = consistency(result.path, sim.truth.position_at(result.path.time_s))
         low, high = anees_band(len(nees), correlation_epochs=50.0)
+        b_low, b_high, correlation = batch_means_band(nees)
         scales = ", ".join(f"{s:.2f}" for s in truth.scale)
         rows.append([seed, scales] + [f"{e:+.2f} % ({z:+.1f} s)" for _, e, z in errors]
-                    + [f"{nees.mean():.3f}", f"[{low:.2f}, {high:.2f}]", f"{seconds:.0f}"])
+                    + [f"{nees.mean():.3f}", f"[{low:.2f}, {high:.2f}]",
+                       f"[{b_low:.2f}, {b_high:.2f}] ({correlation:.0f} epochs)", f"{seconds:.0f}"])
     return rows
 
 
@@ -101,11 +117,13 @@ def cost(readings: int) -> list[list]:
 
 def run(quick: bool = False) -> None:
     readings = 20_000 if quick else 100_000
-    print_table(["seed", "true scale (r, az, zen)", "range", "azimuth", "zenith", "ANEES", "95 % band", "s"],
+    print_table(["seed", "true scale (r, az, zen)", "range", "azimuth", "zenith", "ANEES", "95 % band (50 epochs)",
+                 "95 % band (batch means)", "s"],
                 levels(readings, seeds=(11,) if quick else (11, 12, 13)))
     note(f"Noise 0.3x-3x of the scene's, {readings} readings of the cube at 1 kHz: estimated sigma against the "
          "truth (in % and in units of its own sigma), the path's ANEES with the estimated noise (band: "
-         "chi-square over the epochs, 50 epochs per independent term). Target: within 5 %, ANEES in the band.")
+         "chi-square over the epochs, 50 epochs per independent term, an assumption; and from the run's own scatter, 20 "
+         "batch means, with the correlation it implies). Target: within 5 %, ANEES in the band.")
     print_table(["noise", "model", "n", "NIS mean", "NIS p95", "chi2 p95", "per band", "verdict", "s"],
                 held_out(readings // 2))
     note("Held-out NIS (5 folds) with the scene's noise and with the noise estimated. Target with the "
