@@ -46,10 +46,11 @@ MAX_REWEIGHTS = 8
 SETTLED_SHARE = 0.01
 
 
-def process_distances(problem, values) -> tuple[np.ndarray, np.ndarray]:
+def process_distances(problem, values, motion: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(d2, p)``: each interval's ``r^T Q(q)^-1 r`` at the unscaled density (its whitened residual's squared
-    norm over the density's rows, times the interval's current scale) and its row count ``p`` (0: a switch)."""
-    motion = problem.evaluate_motion(values)
+    norm over the density's rows, times the interval's current scale) and its row count ``p`` (0: a switch).
+    ``motion``: ``problem.evaluate_motion(values)`` when the caller has it already."""
+    motion = problem.evaluate_motion(values) if motion is None else motion
     r = motion["whitened"]
     rows = np.array([PSD_ROWS.get(m, 0) for m in motion["mode"]], np.int64)
     mask = np.arange(r.shape[1])[None, :] < rows[:, None]

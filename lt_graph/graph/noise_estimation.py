@@ -426,20 +426,25 @@ def _resolution_floors(log: Log) -> dict[str, np.ndarray]:
         return {}
 
 
+def _process_leverages(motion: dict, k: np.ndarray, rows: int, chain_cov, lag_cov) -> np.ndarray:
+    """``tr h_k`` of intervals ``k`` (``rows`` rows each): the leverage of their whitened process rows from the
+    joint marginal of each interval's two states (:func:`lt_graph.graph.arrow.joint_marginals`)."""
+    a, b = motion["jacobian_k"][k, :rows], motion["jacobian_next"][k, :rows]
+    return (np.einsum("nij,njk,nik->n", a, chain_cov[k], a) + np.einsum("nij,njk,nik->n", b, chain_cov[k + 1], b)
+            + 2.0 * np.einsum("nij,njk,nik->n", b, lag_cov[k], a))
+
+
 def _motion_shape(problem, values, chain_cov, lag_cov) -> tuple[float, float, float]:
     """The Student-t process noise's ``(nu, sigma, likelihood ratio)`` (:func:`~lt_graph.graph.heavy_motion.
     fit_motion_dof`) on every interval's process distance, deflated by its redundancy ``(p - tr) / p``."""
-    d2, p = process_distances(problem, values)
     motion = problem.evaluate_motion(values)
+    d2, p = process_distances(problem, values, motion)
     modes = np.array(motion["mode"])
     keep = np.flatnonzero(p > 0)
-    jk, jn = motion["jacobian_k"], motion["jacobian_next"]
     redundancy = np.ones(len(p))
     for rows in np.unique(p[keep]):
         k = keep[p[keep] == rows]
-        a, b = jk[k, :rows], jn[k, :rows]
-        trace = (np.einsum("nij,njk,nik->n", a, chain_cov[k], a) + np.einsum("nij,njk,nik->n", b, chain_cov[k + 1], b)
-                 + 2.0 * np.einsum("nij,njk,nik->n", b, lag_cov[k], a))
+        trace = _process_leverages(motion, k, int(rows), chain_cov, lag_cov)
         redundancy[k] = np.clip((rows - trace) / rows, 0.05, 1.0)
     return fit_motion_dof(d2[keep] / redundancy[keep], p[keep], modes[keep], (MIN_DOF, MAX_DOF))
 
@@ -448,16 +453,13 @@ def _motion_update(problem, values, chain_cov, lag_cov, psd: dict) -> dict[str, 
     """Förstner's update per mode: ``{mode: (new q, sigma, n_intervals)}`` (module docstring)."""
     motion = problem.evaluate_motion(values)
     modes = np.array(motion["mode"])
-    r, jk, jn = motion["whitened"], motion["jacobian_k"], motion["jacobian_next"]
+    r = motion["whitened"]
     out = {}
     for mode, rows in PSD_ROWS.items():
         k = np.flatnonzero(modes == mode)
         if len(k) < 10 or mode not in psd:
             continue
-        a, b = jk[k, :rows], jn[k, :rows]
-        pk, pn, pnk = chain_cov[k], chain_cov[k + 1], lag_cov[k]
-        trace = (np.einsum("nij,njk,nik->n", a, pk, a) + np.einsum("nij,njk,nik->n", b, pn, b)
-                 + 2.0 * np.einsum("nij,njk,nik->n", b, pnk, a))
+        trace = _process_leverages(motion, k, rows, chain_cov, lag_cov)
         redundancy = float(np.sum(rows - trace))
         if redundancy <= 1.0:
             continue

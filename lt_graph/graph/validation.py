@@ -76,7 +76,7 @@ from ..progress import stage
 from ..types import Log, Scene
 from .heavy_motion import effective_dof
 
-__all__ = ["validate", "held_out_check", "ValidationResult", "fold_split", "nis_statistics", "verdict_of",
+__all__ = ["validate", "held_out_check", "ValidationResult", "fold_split", "nis_statistics", "verdict_of", "failing_band",
            "predict_held_out", "BANDS", "FORMAT"]
 
 FORMAT = "lt-graph validation v1"
@@ -216,6 +216,16 @@ def tolerances(n: int, dof: int) -> tuple[float, float]:
     return float(max(MEAN_TOLERANCE, mean_band)), float(max(P95_TOLERANCE, p95_band))
 
 
+def failing_band(statistics: dict) -> tuple[str, dict, str] | None:
+    """``(name, band statistics, diagnosis)`` of the speed band of at least :data:`MIN_BAND` readings that fails
+    farthest in its mean (the one the verdict names when the overall numbers pass), None when none fails."""
+    failing = [(name, s, d) for name, s in statistics["bands"].items() if s["n"] >= MIN_BAND
+               and (d := _diagnosis(s)) is not None]
+    if not failing:
+        return None
+    return max(failing, key=lambda item: abs(item[1]["nis_mean"] / item[1]["dof"] - 1.0))
+
+
 def verdict_of(statistics: dict) -> tuple[str, str]:
     """``(verdict, reason)``: one of :data:`VERDICTS` and the numbers behind it in words."""
     def words(name: str, s: dict) -> str:
@@ -232,10 +242,9 @@ def verdict_of(statistics: dict) -> tuple[str, str]:
     overall = _diagnosis(statistics)
     if overall is not None:
         return overall, words("overall", statistics)
-    failing = [(name, s, d) for name, s in statistics["bands"].items() if s["n"] >= MIN_BAND
-               and (d := _diagnosis(s)) is not None]
-    if failing:
-        name, s, d = max(failing, key=lambda item: abs(item[1]["nis_mean"] / item[1]["dof"] - 1.0))
+    failing = failing_band(statistics)
+    if failing is not None:
+        name, s, d = failing
         return d, f"overall within the bounds, but not in every speed band; {words(name, s)}"
     if not statistics["n"]:
         return "consistent", "no reading held out"

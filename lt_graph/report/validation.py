@@ -48,17 +48,13 @@ _BAND_ADVICE = {
 def failing_band(result) -> tuple[str, str] | None:
     """``(band, diagnosis)`` of the speed band that fails when the overall numbers pass (the one
     :func:`lt_graph.graph.validation.verdict_of` names), else None."""
-    from ..graph.validation import MIN_BAND, _diagnosis
+    from ..graph import validation
 
     s = result.statistics
-    if not s.get("n") or _diagnosis(s) is not None:
+    if not s.get("n") or validation._diagnosis(s) is not None:
         return None
-    failing = [(name, band, d) for name, band in s["bands"].items() if band["n"] >= MIN_BAND
-               and (d := _diagnosis(band)) is not None]
-    if not failing:
-        return None
-    name, _, d = max(failing, key=lambda item: abs(item[1]["nis_mean"] / item[1]["dof"] - 1.0))
-    return name, d
+    failing = validation.failing_band(s)
+    return None if failing is None else (failing[0], failing[2])
 
 
 def verdict_words(result) -> str:
@@ -187,9 +183,8 @@ def _method_text(result) -> str:
              "given": "the noise model given"}.get(result.noise, result.noise)
     t = f", Student-t readings with {result.noise_dof:.3g} degrees of freedom (NIS is d2 mapped to its " \
         "chi-square equivalent through the predictive F distribution)" if result.noise_dof is not None else ""
-    motion_dof = getattr(result, "motion_dof", None)
-    if motion_dof is not None:
-        t += (f"; a Student-t process noise with {motion_dof:.3g} degrees of freedom (each prediction's dof the "
+    if result.motion_dof is not None:
+        t += (f"; a Student-t process noise with {result.motion_dof:.3g} degrees of freedom (each prediction's dof the "
               "Welch-Satterthwaite combination of the path's and the reading's shares of S, GUM G.2b)")
     return (f"{split}. The rest is smoothed with an epoch at each held-out stamp; each held-out reading is "
             f"predicted at that solution by the smoother's measurement model, with covariance S = J P J^T + R "
@@ -209,7 +204,7 @@ def validation_sections(report: Report, result) -> dict:
     s.table(_HEADER, numbers_rows(result), "NIS of the held-out readings against chi-square (the bounds: mean "
             "within 10 % of dof, 95th percentile within 25 % of chi-square's, in every band of at least 30 "
             "readings, or within the statistic's own 95 % sampling band where that is wider)")
-    if result.noise_dof is not None or getattr(result, "motion_dof", None) is not None:
+    if result.noise_dof is not None or result.motion_dof is not None:
         st = result.statistics
         s.note(f"Raw d2 = e^T S^-1 e before the Student-t mapping: mean {st['d2_mean']:.3g}, median "
                f"{st['d2_median']:.3g}, 95th percentile {st['d2_p95']:.3g}.")
