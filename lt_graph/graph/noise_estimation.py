@@ -745,18 +745,89 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
             continue
         us = np.array(sorted(samples))
         means = np.array([np.mean(samples[u][ok]) for u in us])
-        slope, intercept = np.polyfit(us, np.log(means), 1)
-        if not slope < 0.0:  # the NIS does not fall with the density: nothing to match
-            continue
         dof = float(np.mean(components[ok]))
+        slope, intercept = np.polyfit(us, np.log(means), 1)
+        flat = not slope < 0.0 or abs(slope) * 2.0 * h < MIN_RESPONSE \
+            or math.sqrt(2.0 * dof / n) / dof / abs(slope) > h
+        if flat and group == "rest":
+            found = _bracketed_rest_scale(lambda u: nis_and_speed(predictive_statistics(
+                log, scene, options, at({**chosen, "rest": u})))[0], ok, dof, float(means[1]), model.psd)
+            if found is not None:
+                u_best, log_sigma, tried = found
+                chosen[group] = u_best
+                out[group] = {"scale": math.exp(u_best), "log_sigma": log_sigma, "modes": groups[group],
+                              "readings": n, "bracketed": True,
+                              "mean_nis": {f"{math.exp(u):.4g}": v for u, v in sorted(tried.items())}}
+            continue
+        if flat:  # the NIS hardly moves with the densities (R dominates): nothing they should be fitted to
+            continue
         log_sigma = math.sqrt(2.0 * dof / n) / dof / abs(slope)
-        if log_sigma > h or abs(slope) * 2.0 * h < MIN_RESPONSE:
-            continue  # the NIS hardly moves with the densities (R dominates): nothing they should be fitted to
         u_best = float(np.clip((math.log(dof) - intercept) / slope, -2.0 * h, 2.0 * h))
         chosen[group] = u_best
         out[group] = {"scale": math.exp(u_best), "log_sigma": log_sigma, "modes": groups[group], "readings": n,
                       "mean_nis": {f"{math.exp(u):.4g}": float(v) for u, v in zip(us, means)}}
     return (at({g: chosen.get(g, 0.0) for g in groups}) if chosen else model), out
+
+
+#: the rest density's search downwards reaches this factor below its estimate at most
+REST_SEARCH_DOWN = 1e-3
+#: evaluations (two-fold held-out smooths) of the rest density's bracketed search at most
+REST_SEARCH_STEPS = 8
+
+
+def _bracketed_rest_scale(mean_at_scale, rows, dof: float, mean_now: float, psd: dict):
+    """``(log scale, its sigma, {log scale: mean NIS})`` of the rest density at which the held-out readings at
+    rest (``rows`` of ``mean_at_scale(u)``'s NIS) have a mean NIS of ``dof``; None when the mean is already within
+    three of its sampling sigmas, or no density in the searched range gets there.
+
+    Why a search: near its Förstner estimate the rest density may not move the NIS at rest at all (a density so
+    small that the readings decide the stand-still's path) while that NIS is far from ``dof``; it then moves it
+    steeply once the density is a few decades larger (on the real T-Probe stream UDP_dyn2 the mean NIS at rest
+    is 4.3 at 1e-5 m^2/s^3 and 2.1 at 1e-4: docs/noise.md), which a line through 1/1.6, 1, 1.6 cannot see.  The
+    held-out mean NIS falls with the density, so a bisection in its log finds the crossing: upwards at most to
+    the CV density (a stand-still is no livelier than the cruise), downwards at most :data:`REST_SEARCH_DOWN`.
+    The answer is interpolated in ``(log s, log mean)`` between the bracketing pair; its sigma follows from the
+    mean's sampling sigma through that pair's slope."""
+    tried: dict[float, float] = {0.0: mean_now}
+    sampling = math.sqrt(2.0 * dof / max(int(np.sum(rows)), 1))
+    if abs(mean_now - dof) < 3.0 * sampling or "rest" not in psd:
+        return None
+    if mean_now > dof:  # too tight at rest: a larger density
+        top = math.log(max(psd.get("cv", psd["rest"]) / psd["rest"], 1.0))
+        if top < SCALE_STEP:
+            return None
+        lo, hi = 0.0, top
+    else:
+        lo, hi = math.log(REST_SEARCH_DOWN), 0.0
+
+    def mean(u):
+        if u not in tried:
+            nis = mean_at_scale(u)
+            if len(nis) != len(rows):
+                return math.nan
+            tried[u] = float(np.mean(nis[rows & np.isfinite(nis)]))
+        return tried[u]
+
+    end = hi if mean_now > dof else lo
+    if not math.isfinite(mean(end)) or (mean(end) - dof) * (mean_now - dof) > 0.0:
+        return None  # the whole range stays on one side of dof
+    for _ in range(REST_SEARCH_STEPS - 1):
+        if hi - lo < SCALE_STEP:
+            break
+        mid = 0.5 * (lo + hi)
+        value = mean(mid)
+        if not math.isfinite(value):
+            return None
+        if value > dof:
+            lo = mid
+        else:
+            hi = mid
+    m_lo, m_hi = mean(lo), mean(hi)
+    slope = (math.log(m_hi) - math.log(m_lo)) / (hi - lo)
+    if not slope < 0.0:
+        return None
+    u = lo + (math.log(dof) - math.log(m_lo)) / slope
+    return float(np.clip(u, lo, hi)), sampling / dof / abs(slope), tried
 
 
 def iterated_density_match(log: Log, scene: Scene, options, model: NoiseModel, stats: list[ReadingStatistics],
@@ -769,7 +840,8 @@ def iterated_density_match(log: Log, scene: Scene, options, model: NoiseModel, s
     for round_ in range(rounds):
         model, matched = matched_density_scales(log, scene, options, model, stats)
         out.append((matched, dict(model.psd)))
-        if not any(abs(math.log(v["scale"])) >= 2.0 * SCALE_STEP * (1.0 - 1e-9) for v in matched.values()):
+        if not any(abs(math.log(v["scale"])) >= 2.0 * SCALE_STEP * (1.0 - 1e-9) and not v.get("bracketed")
+                   for v in matched.values()):
             break
         if round_ + 1 < rounds:
             stats = predictive_statistics(log, scene, options, model)

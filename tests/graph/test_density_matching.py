@@ -7,6 +7,7 @@ densities (docs/noise.md).
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -14,7 +15,9 @@ import pytest
 from scipy import stats
 
 from lt_graph.graph.noise_estimation import (
+    REST_SEARCH_STEPS,
     ReadingStatistics,
+    _bracketed_rest_scale,
     estimate_noise,
     iterated_density_match,
     held_out_nis,
@@ -117,3 +120,43 @@ def test_a_log_whose_readings_decide_their_predictions_keeps_its_densities():
                                            predictive_statistics(sim.log, sim.scene, options, model))
     assert info == {}
     assert matched.psd == model.psd
+
+
+def _plateau_then_fall(z, plateau_until, level):
+    """Held-out NIS at rest as a function of the rest density's log scale ``u``: flat at ``level`` times ``z`` up
+    to ``plateau_until`` (the readings decide the stand-still's path), then falling as ``exp(-(u - u0))``."""
+    return lambda u: z * level * math.exp(-max(u - plateau_until, 0.0))
+
+
+def test_a_rest_density_that_moves_its_nis_only_decades_away_is_found_by_the_search():
+    """The held-out NIS at rest 1.5x its dof and flat around the estimate (the line of the local match sees no
+    response): the bracketed search finds the log scale where its mean is the dof, 3 + ln 1.5, within a
+    fraction of the search's step; counted against a brute-force scan of the same response."""
+    z = np.random.default_rng(7).chisquare(3, 400)
+    z = z / z.mean()
+    rows = np.ones(len(z), bool)
+    response = _plateau_then_fall(z, 3.0, 1.5 * 3.0)
+    psd = {"cv": 1e-3, "rest": 1e-6}
+    u, log_sigma, tried = _bracketed_rest_scale(response, rows, 3.0, float(np.mean(response(0.0))), psd)
+    grid = np.linspace(0.0, math.log(1e3), 20001)
+    scan = grid[np.argmin([abs(np.mean(response(g)) - 3.0) for g in grid])]
+    assert u == pytest.approx(scan, abs=0.05)
+    assert u == pytest.approx(3.0 + math.log(1.5), abs=0.05)
+    assert 0.0 < log_sigma < 0.1  # sqrt(2 * 3 / 400) / 3 over a slope of 1
+    assert len(tried) <= REST_SEARCH_STEPS + 1
+
+
+def test_the_rest_search_leaves_a_density_whose_nis_is_right_or_out_of_reach():
+    z = np.random.default_rng(8).chisquare(3, 400)
+    z = z / z.mean()
+    rows = np.ones(len(z), bool)
+    psd = {"cv": 1e-3, "rest": 1e-6}
+    right = _plateau_then_fall(z, 3.0, 3.0)
+    assert _bracketed_rest_scale(right, rows, 3.0, float(np.mean(right(0.0))), psd) is None
+    # too tight at rest even at the CV density (the readings' own noise too small there): nothing to match
+    never = _plateau_then_fall(z, 100.0, 6.0)
+    assert _bracketed_rest_scale(never, rows, 3.0, float(np.mean(never(0.0))), psd) is None
+    # too loose: searched downwards, found where the (rising) NIS reaches the dof
+    loose = lambda u: z * 2.0 * math.exp(-u)  # noqa: E731 - the NIS grows as the density shrinks
+    u, _, _ = _bracketed_rest_scale(loose, rows, 3.0, float(np.mean(loose(0.0))), psd)
+    assert u == pytest.approx(-math.log(1.5), abs=0.05)
