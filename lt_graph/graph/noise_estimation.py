@@ -699,7 +699,8 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
     again, both groups' densities scaled together) is fitted by a line in ``(log s, log mean)`` and solved
     for ``log dof``, clamped to ``[1/1.6^2, 1.6^2]`` (:func:`estimate_noise` goes on from a clamped scale, at most
     :data:`MATCH_ROUNDS` rounds); the log-scale's sigma follows from the mean's sampling
-    sigma ``sqrt(2 dof / n)`` through the line's slope.  Returns ``(model, {group: scale dict})``."""
+    sigma ``sqrt(2 dof / n)`` through the line's slope.  The rest group, where that line is flat, is searched
+    over decades instead (:func:`_bracketed_rest_scale`).  Returns ``(model, {group: scale dict})``."""
     from .validation import BANDS
 
     rest_speed = getattr(options, "rest_speed_m_s", None)
