@@ -784,11 +784,10 @@ def _bracketed_rest_scale(mean_at_scale, rows, dof: float, mean_now: float, psd:
     Why a search: near its Förstner estimate the rest density may not move the NIS at rest at all (a density so
     small that the readings decide the stand-still's path) while that NIS is far from ``dof``; it then moves it
     steeply once the density is a few decades larger (figures of a real stream: docs/noise.md), which a line
-    through 1/1.6, 1, 1.6 cannot see.  The
-    held-out mean NIS falls with the density, so a bisection in its log finds the crossing: upwards at most to
-    the CV density (a stand-still is no livelier than the cruise), downwards at most :data:`REST_SEARCH_DOWN`.
-    The answer is interpolated in ``(log s, log mean)`` between the bracketing pair; its sigma follows from the
-    mean's sampling sigma through that pair's slope."""
+    through 1/1.6, 1, 1.6 cannot see.  The held-out mean NIS falls with the density, so a bisection in its log
+    finds the crossing: upwards at most to the CV density (a stand-still is no livelier than the cruise),
+    downwards at most :data:`REST_SEARCH_DOWN`.  The answer is interpolated in ``(log s, log mean)`` between the
+    bracketing pair; its sigma follows from the mean's sampling sigma through that pair's slope."""
     tried: dict[float, float] = {0.0: mean_now}
     sampling = math.sqrt(2.0 * dof / max(int(np.sum(rows)), 1))
     if abs(mean_now - dof) < 3.0 * sampling or "rest" not in psd:
