@@ -748,8 +748,8 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
         means = np.array([np.mean(samples[u][ok]) for u in us])
         dof = float(np.mean(components[ok]))
         slope, intercept = np.polyfit(us, np.log(means), 1)
-        flat = not slope < 0.0 or abs(slope) * 2.0 * h < MIN_RESPONSE \
-            or math.sqrt(2.0 * dof / n) / dof / abs(slope) > h
+        log_sigma = math.sqrt(2.0 * dof / n) / dof / abs(slope) if slope else math.inf
+        flat = not slope < 0.0 or abs(slope) * 2.0 * h < MIN_RESPONSE or log_sigma > h
         if flat and group == "rest":
             found = _bracketed_rest_scale(lambda u: nis_and_speed(predictive_statistics(
                 log, scene, options, at({**chosen, "rest": u})))[0], ok, dof, float(means[1]), model.psd)
@@ -762,7 +762,6 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
             continue
         if flat:  # the NIS hardly moves with the densities (R dominates): nothing they should be fitted to
             continue
-        log_sigma = math.sqrt(2.0 * dof / n) / dof / abs(slope)
         u_best = float(np.clip((math.log(dof) - intercept) / slope, -2.0 * h, 2.0 * h))
         chosen[group] = u_best
         out[group] = {"scale": math.exp(u_best), "log_sigma": log_sigma, "modes": groups[group], "readings": n,

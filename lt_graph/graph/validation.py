@@ -539,9 +539,12 @@ def _mahalanobis(whitened: np.ndarray, s_whitened: np.ndarray, present: np.ndarr
         idx = np.flatnonzero(pattern)
         e = whitened[np.ix_(rows, idx)]
         s = s_whitened[np.ix_(rows, idx, idx)]
-        d2[rows] = np.einsum("ni,ni->n", e, np.linalg.solve(s, e[:, :, None])[:, :, 0])
-        if len(idx):
-            share[rows] = 1.0 - np.trace(np.linalg.inv(s), axis1=1, axis2=2) / len(idx)
+        if not len(idx):
+            d2[rows] = 0.0
+            continue
+        s_inv = np.linalg.inv(s)  # one inverse for the distance and the share
+        d2[rows] = np.einsum("ni,nij,nj->n", e, s_inv, e)
+        share[rows] = 1.0 - np.trace(s_inv, axis1=1, axis2=2) / len(idx)
     return dof, d2, share
 
 
@@ -656,6 +659,7 @@ def _predict_gtsam(result, held: Log, scene: Scene, rows: np.ndarray, covariance
             joint = cache[signature] = marginals.joint(keys).matrix
         s = np.eye(len(b)) + a @ joint @ a.T
         dofs[i] = len(b)
-        d2s[i] = float(b @ np.linalg.solve(s, b))
-        shares[i] = 1.0 - float(np.trace(np.linalg.inv(s))) / len(b)
+        s_inv = np.linalg.inv(s)
+        d2s[i] = float(b @ s_inv @ b)
+        shares[i] = 1.0 - float(np.trace(s_inv)) / len(b)
     return rows, dofs, d2s, shares
