@@ -298,8 +298,8 @@ def _fault_arguments(p, robust_note: str) -> None:
 def _rest_argument(p) -> None:
     p.add_argument("--rest-speed", type=_positive_float, metavar="M_S",
                    help="stand-stills (the smoothed speed below M_S m/s for 0.2 s or more) get a motion mode of their "
-                   "own, 'rest' (CV kinematics, its own density: motion.psd.rest, estimated with --noise estimate); "
-                   "default: none")
+                   "own, 'rest' (CV kinematics, its own density: motion.psd.rest, estimated with --noise estimate; "
+                   "it replaces the estimate's densities scheduled by speed, motion.speed_scale.*); default: none")
 
 
 def _noise_argument(p) -> None:

@@ -75,6 +75,10 @@ class DeferredModelGraph(ModelGraph):
         return self._model().initial
 
 
+#: solves with the speed schedule's classes taken from the last smoothed speeds
+SPEED_PASSES = 2
+
+
 def smooth_batched(log: Log, scene: Scene, options):
     """:func:`lt_graph.graph.smoother.smooth` on the batched engine (the caller checked ``batch_supported``)."""
     from .smoother import SmootherResult, _say, initial_guess, path_of, reestimated_modes
@@ -120,12 +124,22 @@ def smooth_batched(log: Log, scene: Scene, options):
                                                 options))
             result = optimize_batched(problem, result.values, params, overwrite=True)
             solves.append(result)
+    base = None
+    if options.noise is not None and getattr(options.noise, "speed_scales", None) and n_epochs > 1:
+        from .speed_densities import interval_speed_scales
+
+        _say(options, "speed-scheduled motion densities")
+        for _ in range(SPEED_PASSES):  # the classes follow the smoothed speeds
+            base = interval_speed_scales(result.values.states, options.noise.speed_scales)
+            problem.set_modes(problem.interval_modes, base)
+            result = optimize_batched(problem, result.values, params, overwrite=True)
+            solves.append(result)
     if options.noise is not None and options.noise.motion_dof is not None and n_epochs > 1:
         from .heavy_motion import reweight_motion
 
         reweighted = reweight_motion(problem, result.values, options.noise.motion_dof,
                                      lambda p, v: optimize_batched(p, v, params, overwrite=True),
-                                     say=lambda m: _say(options, m))
+                                     say=lambda m: _say(options, m), base=base)
         solves.extend(reweighted)
         result = solves[-1]
     values: BatchValues = result.values

@@ -60,13 +60,18 @@ def process_distances(problem, values, motion: dict | None = None) -> tuple[np.n
     return d2, rows
 
 
-def student_scales(problem, values, dof: float) -> np.ndarray:
-    """Each interval's density scale ``1 / lambda_k`` (module docstring) at ``values``; 1 for switches."""
+def student_scales(problem, values, dof: float, base: np.ndarray | None = None) -> np.ndarray:
+    """Each interval's density scale ``1 / lambda_k`` (module docstring) at ``values``; 1 for switches.
+    ``base``: each interval's density scale before the t's (the speed schedule's,
+    :mod:`lt_graph.graph.speed_densities`): the t's weight is of the distance at that density, and multiplies it."""
     d2, p = process_distances(problem, values)
-    return np.where(p > 0, (dof + d2) / (dof + np.maximum(p, 1)), 1.0)
+    if base is None:
+        return np.where(p > 0, (dof + d2) / (dof + np.maximum(p, 1)), 1.0)
+    return np.where(p > 0, base * (dof + d2 / base) / (dof + np.maximum(p, 1)), base)
 
 
-def reweight_motion(problem, values, dof: float, solve, say=None, passes: int = MAX_REWEIGHTS):
+def reweight_motion(problem, values, dof: float, solve, say=None, passes: int = MAX_REWEIGHTS,
+                    base: np.ndarray | None = None):
     """The Student-t process noise's MAP path: alternate :func:`student_scales` and ``solve(problem, values)
     -> result`` (a warm-started solve of the rescaled problem) until the scales settle, at most ``passes``
     times (the noise estimation's EM takes one per iteration: its own loop carries on).  Returns the list of
@@ -75,7 +80,7 @@ def reweight_motion(problem, values, dof: float, solve, say=None, passes: int = 
     modes = list(problem.interval_modes)
     for iteration in range(passes):
         old = problem.interval_scales
-        problem.set_modes(modes, student_scales(problem, values, dof))
+        problem.set_modes(modes, student_scales(problem, values, dof, base))
         if old is not None:
             changed = float(np.mean(np.abs(np.log2(problem.interval_scales) - np.log2(old)) > 1e-9))
             if changed < SETTLED_SHARE:

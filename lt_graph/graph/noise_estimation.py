@@ -25,8 +25,9 @@ variances of observation groups).  Each iteration smooths with the current noise
 
 After the iterations, kinematic logs get two refinements from held-out innovations (each reading predicted by a
 smooth without it, :func:`predictive_statistics`): the readings' noise refitted to them (the cross-validated
-likelihood), then the motion densities scaled so that the held-out NIS is their dof, one scale for the moving
-modes and one for the rest mode (innovation covariance matching, Mehra 1972: :func:`matched_density_scales`).
+likelihood), then the motion densities scaled so that the held-out NIS is their dof, one scale per decade of
+speed (:mod:`lt_graph.graph.speed_densities`), or with the rest mode one for the moving modes and one for the
+rest mode (innovation covariance matching, Mehra 1972: :func:`matched_density_scales`).
 
 The fixed point is the (restricted) maximum-likelihood estimate, EM's fixed point, reached in a few
 iterations because the deflated residuals are unbiased at any current value (EM's update converges at the
@@ -472,7 +473,7 @@ def _motion_update(problem, values, chain_cov, lag_cov, psd: dict) -> dict[str, 
 def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto", timing: bool = True,
                    heavy_tails: str = "auto", max_iterations: int = 10, tolerance: float = 0.1,
                    motion: bool = True, predictive: int = 2, match_densities: bool = True,
-                   motion_dof: float | str | None = "auto") -> NoiseEstimate:
+                   motion_dof: float | str | None = "auto", speed_schedule: bool | None = None) -> NoiseEstimate:
     """Estimate the reading noise (and the motion densities) of ``log`` (module docstring).
 
     ``proportional``: the ``b d`` term (True / False / "auto": where the distances span a factor of 2);
@@ -482,10 +483,11 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
     (:func:`predictive_statistics`, two folds of five each round; 0: none); ``match_densities``: after them,
     the motion densities scaled to the held-out innovations (:func:`matched_density_scales`); ``motion_dof``:
     the process noise's Student-t shape, "auto" (estimated, kept when the likelihood ratio says so), a number
-    (held) or None (Gaussian motion).  ``options``: the :class:`~lt_graph.graph.smoother.SmootherOptions` of the
-    smooths (the batched engine).  One full smooth (IMM front end, modes) with the scene's noise, then each
-    iteration re-solves with the modes held (a mode sequence that followed every density would feed back
-    into them) from the last solution.
+    (held) or None (Gaussian motion); ``speed_schedule``: the match per speed class
+    (:mod:`lt_graph.graph.speed_densities`; None: :data:`SPEED_SCHEDULE`, on; off with the rest mode).
+    ``options``: the :class:`~lt_graph.graph.smoother.SmootherOptions` of the smooths (the batched engine).
+    One full smooth (IMM front end, modes) with the scene's noise, then each iteration re-solves with the
+    modes held (a mode sequence that followed every density would feed back into them) from the last solution.
     """
     from .arrow import joint_marginals
     from .batch_solver import optimize_batched
@@ -530,6 +532,7 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
     covariances: dict[str, np.ndarray] = {}
     psd_sigma: dict[str, tuple[float, int]] = {}
     shape_fit: dict[str, float] = {}
+    speed_sigma: dict[int, float] = {}  # each speed class's density scale: the sigma of its log
     stats = deflated = None
     scales = None
     for iteration in range(max_iterations):
@@ -613,7 +616,8 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
         if match_densities and motion and modes and model.psd and held_out:
             total: dict[str, dict] = {}
             say("noise estimation: the motion densities matched to the held-out innovations")
-            model, rounds = iterated_density_match(log, scene, base_options, model, held_out)
+            model, rounds = iterated_density_match(log, scene, base_options, model, held_out,
+                                                   speed_schedule=speed_schedule)
             for round_, (matched, psd_after) in enumerate(rounds):
                 for group, scale in matched.items():
                     history.append({"iteration": len(history) + 1, "stage": "held-out density match",
@@ -624,15 +628,19 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
                         if m in psd_sigma:  # the matched density's sigma: Förstner's, scaled, and the scale's own
                             sq, n = psd_sigma[m]
                             psd_sigma[m] = (math.hypot(sq * scale["scale"], psd_after[m] * scale["log_sigma"]), n)
+                    for c in scale.get("speed_classes", ()):  # a speed class's scale: its last round's sigma
+                        speed_sigma[c] = scale["log_sigma"]
                     seen = total.setdefault(group, {"scale": 1.0, "modes": scale["modes"], "rounds": 0})
                     seen.update(scale=seen["scale"] * scale["scale"], readings=scale["readings"],
                                 rounds=seen["rounds"] + 1)
             for group, seen in total.items():
-                notes.append(f"the {group} densities ({', '.join(seen['modes'])}) were scaled by "
-                             f"{seen['scale']:.3g} so that their held-out readings' mean NIS is their dof "
-                             f"({seen['readings']} readings, {seen['rounds']} round(s); innovation covariance "
-                             "matching)")
-    parameters = _named(model, layouts or {}, covariances, psd_sigma, stats or [], deflated or {}, shape_fit)
+                what = f"the {group} densities ({', '.join(seen['modes'])})" if seen["modes"] else \
+                    f"the motion densities at {group.replace('_', ' ').replace('+', ', ')}"
+                notes.append(f"{what} were scaled by {seen['scale']:.3g} so that their held-out readings' mean NIS "
+                             f"is their dof ({seen['readings']} readings, {seen['rounds']} round(s); innovation "
+                             "covariance matching)")
+    parameters = _named(model, layouts or {}, covariances, psd_sigma, stats or [], deflated or {}, shape_fit,
+                        speed_sigma)
     if model.motion_dof is not None and "likelihood_ratio" in shape_fit:
         notes.append(f"the process noise is Student-t with {model.motion_dof:.3g} degrees of freedom (likelihood "
                      f"ratio {shape_fit['likelihood_ratio']:.3g} against the Gaussian): each interval's density "
@@ -651,6 +659,12 @@ MIN_RESPONSE = 0.1
 #: rounds of the density match at most: a round whose scale reaches its clamp (the line's extrapolation,
 #: ``SCALE_STEP`` twice) is followed by another from there
 MATCH_ROUNDS = 3
+#: the density match per speed class (:mod:`lt_graph.graph.speed_densities`) by default
+SPEED_SCHEDULE = True
+#: a speed class's density scale is searched upwards at most this far
+CLASS_SEARCH_UP = 1e3
+#: and downwards at most this far
+CLASS_SEARCH_DOWN = 1e-6
 
 
 def held_out_nis(stats: ReadingStatistics, model: NoiseModel) -> tuple[np.ndarray, np.ndarray]:
@@ -678,14 +692,17 @@ def held_out_nis(stats: ReadingStatistics, model: NoiseModel) -> tuple[np.ndarra
     return out, k
 
 
-def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, stats: list[ReadingStatistics]
-                           ) -> tuple[NoiseModel, dict]:
-    """The motion densities scaled so that the held-out readings' mean NIS equals their dof, per group: the
-    moving readings (every density but the rest mode's; smoothed speed at or above the rest mode's bound, or
-    the validation's at-rest band, 5 mm/s, without the rest mode) and, with the rest mode, the readings at rest
-    (the ``rest`` density).  Innovation covariance matching (Mehra, *Approaches to adaptive filtering*, IEEE
-    TAC 17, 1972; Myers & Tapley, *Adaptive sequential estimation with unknown noise statistics*, IEEE TAC 21,
-    1976) on the cross-validated innovations of :func:`predictive_statistics`.
+def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, stats: list[ReadingStatistics],
+                           speed_schedule: bool | None = None) -> tuple[NoiseModel, dict]:
+    """The motion densities scaled so that the held-out readings' mean NIS equals their dof, per group: with
+    ``speed_schedule`` (None: :data:`SPEED_SCHEDULE`) and without the rest mode, each speed class of
+    :mod:`lt_graph.graph.speed_densities` (its scale goes to ``model.speed_scales``; classes of fewer than
+    :data:`MIN_MATCH_READINGS` held-out readings joined to a neighbour); else the moving readings (every density
+    but the rest mode's; smoothed speed at or above the rest mode's bound, or the validation's at-rest band,
+    5 mm/s, without the rest mode) and, with the rest mode, the readings at rest (the ``rest`` density).
+    Innovation covariance matching (Mehra, *Approaches to adaptive filtering*, IEEE TAC 17, 1972; Myers &
+    Tapley, *Adaptive sequential estimation with unknown noise statistics*, IEEE TAC 21, 1976) on the
+    cross-validated innovations of :func:`predictive_statistics`.
 
     Why: Förstner's update fits each density to the smoothed path's own process residuals, one interval long.
     A real target's motion is no white noise of one density at every time scale, and a held-out reading is
@@ -699,20 +716,30 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
     again, both groups' densities scaled together) is fitted by a line in ``(log s, log mean)`` and solved
     for ``log dof``, clamped to ``[1/1.6^2, 1.6^2]`` (:func:`estimate_noise` goes on from a clamped scale, at most
     :data:`MATCH_ROUNDS` rounds); the log-scale's sigma follows from the mean's sampling
-    sigma ``sqrt(2 dof / n)`` through the line's slope.  The rest group, where that line is flat, is searched
-    over decades instead (:func:`_bracketed_rest_scale`).  Returns ``(model, {group: scale dict})``."""
+    sigma ``sqrt(2 dof / n)`` through the line's slope.  The rest group where that line is flat, and a speed
+    class where it is flat or its solution beyond the clamp, are searched over decades instead
+    (:func:`_bracketed_scale`).  Returns ``(model, {group: scale dict})``."""
+    from .speed_densities import CLASS_NAMES, speed_class
     from .validation import BANDS
 
     rest_speed = getattr(options, "rest_speed_m_s", None)
     rest_on = rest_speed is not None and "rest" in model.psd
-    groups = {"moving": [m for m in model.psd if m != "rest"]}  # without the rest mode its density is unused
+    speed_on = (SPEED_SCHEDULE if speed_schedule is None else speed_schedule) and not rest_on
+    groups = {} if speed_on else {"moving": [m for m in model.psd if m != "rest"]}  # (the rest density: unused)
     if rest_on:
         groups["rest"] = ["rest"]
+    classes: dict[str, list[int]] = {}  # speed-class groups: their scales go to model.speed_scales
+    base_speed = dict(model.speed_scales or {})
     h = SCALE_STEP
 
     def at(u: dict) -> NoiseModel:
-        return replace(model, psd={m: q * math.exp(next((u[g] for g, ms in groups.items() if m in ms), 0.0))
-                                   for m, q in model.psd.items()})
+        psd = {m: q * math.exp(next((u[g] for g, ms in groups.items() if m in ms), 0.0))
+               for m, q in model.psd.items()}
+        if not classes:
+            return replace(model, psd=psd)
+        scales = dict(base_speed)
+        scales.update({c: base_speed.get(c, 1.0) * math.exp(u.get(g, 0.0)) for g, cs in classes.items() for c in cs})
+        return replace(model, psd=psd, speed_scales=scales)
 
     if not any(s.tracker_id in model.trackers for s in stats):
         return model, {}
@@ -725,16 +752,20 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
         return np.concatenate(nis), np.concatenate(k), np.concatenate([s.speed for s in mine])
 
     nis0, components, speed = nis_and_speed(stats)
+    if speed_on:
+        classes = _class_groups(speed_class(speed), CLASS_NAMES)
     # the moving group is the readings whose prediction the moving densities govern: a target at rest (below the
     # rest mode's bound, or the validation's at-rest band without it) is predicted by its readings and, with the
     # rest mode, by the rest density; its NIS would pull the moving densities' match off
     still = speed < (rest_speed if rest_on else BANDS[0][2])
-    membership = {"moving": ~still}
+    membership = {} if speed_on else {"moving": ~still}
     if rest_on:
         membership["rest"] = still
+    for g, cs in classes.items():
+        membership[g] = np.isin(speed_class(speed), cs)
     samples = {0.0: nis0}
     for u in (-h, h):
-        nis_u, _, _ = nis_and_speed(predictive_statistics(log, scene, options, at({g: u for g in groups})))
+        nis_u, _, _ = nis_and_speed(predictive_statistics(log, scene, options, at({g: u for g in membership})))
         if len(nis_u) != len(nis0):
             return model, {}
         samples[u] = nis_u
@@ -750,23 +781,50 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
         slope, intercept = np.polyfit(us, np.log(means), 1)
         log_sigma = math.sqrt(2.0 * dof / n) / dof / abs(slope) if slope else math.inf
         flat = not slope < 0.0 or abs(slope) * 2.0 * h < MIN_RESPONSE or log_sigma > h
-        if flat and group == "rest":
-            found = _bracketed_rest_scale(lambda u: nis_and_speed(predictive_statistics(
-                log, scene, options, at({**chosen, "rest": u})))[0], ok, dof, float(means[1]), model.psd)
+        # a speed class beyond the line's reach is searched too (its response flattens where R takes over)
+        beyond = group in classes and not flat and abs((math.log(dof) - intercept) / slope) > 2.0 * h
+        if (flat and (group == "rest" or group in classes)) or beyond:
+            if group == "rest":
+                bounds = (math.log(REST_SEARCH_DOWN), math.log(max(model.psd.get("cv", model.psd["rest"])
+                                                                  / model.psd["rest"], 1.0)))
+            else:
+                bounds = (math.log(CLASS_SEARCH_DOWN), math.log(CLASS_SEARCH_UP))
+            found = _bracketed_scale(lambda u: nis_and_speed(predictive_statistics(
+                log, scene, options, at({**chosen, group: u})))[0], ok, dof, float(means[1]), bounds)
             if found is not None:
                 u_best, log_sigma, tried = found
                 chosen[group] = u_best
-                out[group] = {"scale": math.exp(u_best), "log_sigma": log_sigma, "modes": groups[group],
+                out[group] = {"scale": math.exp(u_best), "log_sigma": log_sigma, "modes": groups.get(group, []),
                               "readings": n, "bracketed": True,
                               "mean_nis": {f"{math.exp(u):.4g}": v for u, v in sorted(tried.items())}}
-            continue
+                if group in classes:
+                    out[group]["speed_classes"] = classes[group]
+                continue
+            if not beyond:
+                continue
         if flat:  # the NIS hardly moves with the densities (R dominates): nothing they should be fitted to
             continue
         u_best = float(np.clip((math.log(dof) - intercept) / slope, -2.0 * h, 2.0 * h))
         chosen[group] = u_best
-        out[group] = {"scale": math.exp(u_best), "log_sigma": log_sigma, "modes": groups[group], "readings": n,
-                      "mean_nis": {f"{math.exp(u):.4g}": float(v) for u, v in zip(us, means)}}
-    return (at({g: chosen.get(g, 0.0) for g in groups}) if chosen else model), out
+        out[group] = {"scale": math.exp(u_best), "log_sigma": log_sigma, "modes": groups.get(group, []),
+                      "readings": n, "mean_nis": {f"{math.exp(u):.4g}": float(v) for u, v in zip(us, means)}}
+        if group in classes:
+            out[group]["speed_classes"] = classes[group]
+    return (at({g: chosen.get(g, 0.0) for g in membership}) if chosen else model), out
+
+
+def _class_groups(klass: np.ndarray, names) -> dict[str, list[int]]:
+    """The speed classes of the held-out readings (``klass``) joined into groups of at least
+    :data:`MIN_MATCH_READINGS`: a class with fewer joins its neighbour with more readings."""
+    groups = [[c] for c in range(len(names)) if np.any(klass == c)]
+    count = lambda g: int(np.isin(klass, g).sum())
+    while len(groups) > 1 and min(count(g) for g in groups) < MIN_MATCH_READINGS:
+        i = min(range(len(groups)), key=lambda j: count(groups[j]))
+        neighbours = [j for j in (i - 1, i + 1) if 0 <= j < len(groups)]
+        j = max(neighbours, key=lambda k: count(groups[k]))
+        a, b = sorted((i, j))
+        groups[a:b + 1] = [groups[a] + groups[b]]
+    return {"speed " + "+".join(names[c] for c in g): g for g in groups}
 
 
 #: the rest density's search downwards reaches this factor below its estimate at most
@@ -775,29 +833,33 @@ REST_SEARCH_DOWN = 1e-3
 REST_SEARCH_STEPS = 8
 
 
-def _bracketed_rest_scale(mean_at_scale, rows, dof: float, mean_now: float, psd: dict):
-    """``(log scale, its sigma, {log scale: mean NIS})`` of the rest density at which the held-out readings at
-    rest (``rows`` of ``mean_at_scale(u)``'s NIS) have a mean NIS of ``dof``; None when the mean is already within
-    three of its sampling sigmas, or no density in the searched range gets there.
+def _bracketed_scale(mean_at_scale, rows, dof: float, mean_now: float, bounds: tuple[float, float]):
+    """``(log scale, its sigma, {log scale: mean NIS})`` of a group's density (the rest mode's, or a speed
+    class's) at which its held-out readings (``rows`` of ``mean_at_scale(u)``'s NIS) have a mean NIS of ``dof``;
+    None when the mean is already within three of its sampling sigmas, or no scale within ``bounds`` (log scale
+    down, up) gets there.
 
-    Why a search: near its Förstner estimate the rest density may not move the NIS at rest at all (a density so
-    small that the readings decide the stand-still's path) while that NIS is far from ``dof``; it then moves it
-    steeply once the density is a few decades larger (figures of a real stream: docs/noise.md), which a line
-    through 1/1.6, 1, 1.6 cannot see.  The held-out mean NIS falls with the density, so a bisection in its log
-    finds the crossing: upwards at most to the CV density (a stand-still is no livelier than the cruise),
-    downwards at most :data:`REST_SEARCH_DOWN`.  The answer is interpolated in ``(log s, log mean)`` between the
-    bracketing pair; its sigma follows from the mean's sampling sigma through that pair's slope."""
+    Why a search: near its Förstner estimate a small density may not move the NIS at all (the readings decide
+    a stand-still's path) while that NIS is far from ``dof``; it then moves it steeply once the density is a
+    few decades larger (figures of a real stream: docs/noise.md), which a line through 1/1.6, 1, 1.6 cannot
+    see.  The held-out mean NIS falls with the density, so a bisection in its log finds the crossing: for the
+    rest mode upwards at most to the CV density (a stand-still is no livelier than the cruise) and downwards
+    at most :data:`REST_SEARCH_DOWN`, for a speed class within :data:`CLASS_SEARCH_DOWN`,
+    :data:`CLASS_SEARCH_UP`.  The answer is interpolated in ``(log s, log mean)`` between the bracketing pair;
+    its sigma follows from the mean's sampling sigma through that pair's slope.  A crossing where that slope is as
+    flat as the line's test (:data:`MIN_RESPONSE`, a log-sigma above the step) is no answer: there the NIS is
+    off for another reason than the density (a reading noise or time-stamp term not quite right), and a density
+    a thousand times larger would buy a few per cent of it."""
     tried: dict[float, float] = {0.0: mean_now}
     sampling = math.sqrt(2.0 * dof / max(int(np.sum(rows)), 1))
-    if abs(mean_now - dof) < 3.0 * sampling or "rest" not in psd:
+    if abs(mean_now - dof) < 3.0 * sampling:
         return None
     if mean_now > dof:  # too tight at rest: a larger density
-        top = math.log(max(psd.get("cv", psd["rest"]) / psd["rest"], 1.0))
-        if top < SCALE_STEP:
+        if bounds[1] < SCALE_STEP:
             return None
-        lo, hi = 0.0, top
+        lo, hi = 0.0, bounds[1]
     else:
-        lo, hi = math.log(REST_SEARCH_DOWN), 0.0
+        lo, hi = bounds[0], 0.0
 
     def mean(u):
         if u not in tried:
@@ -825,19 +887,23 @@ def _bracketed_rest_scale(mean_at_scale, rows, dof: float, mean_now: float, psd:
     slope = (math.log(m_hi) - math.log(m_lo)) / (hi - lo)
     if not slope < 0.0:
         return None
+    sigma = sampling / dof / abs(slope)
+    if abs(slope) * 2.0 * SCALE_STEP < MIN_RESPONSE or sigma > SCALE_STEP:
+        return None  # as flat at the crossing as the line was: the density does not govern these readings
     u = lo + (math.log(dof) - math.log(m_lo)) / slope
-    return float(np.clip(u, lo, hi)), sampling / dof / abs(slope), tried
+    return float(np.clip(u, lo, hi)), sigma, tried
 
 
 def iterated_density_match(log: Log, scene: Scene, options, model: NoiseModel, stats: list[ReadingStatistics],
-                           rounds: int = MATCH_ROUNDS) -> tuple[NoiseModel, list[dict]]:
+                           rounds: int = MATCH_ROUNDS, speed_schedule: bool | None = None
+                           ) -> tuple[NoiseModel, list[dict]]:
     """:func:`matched_density_scales` in rounds: a round whose scale reached the clamp of the line's
     extrapolation (``SCALE_STEP`` twice: the densities were more than 2.56x off) is followed by another from
     there, with the held-out innovations predicted anew under the scaled model, at most ``rounds``.  Returns
     ``(model, [each round's ({group: scale dict}, the densities after it)])``."""
     out = []
     for round_ in range(rounds):
-        model, matched = matched_density_scales(log, scene, options, model, stats)
+        model, matched = matched_density_scales(log, scene, options, model, stats, speed_schedule)
         out.append((matched, dict(model.psd)))
         if not any(abs(math.log(v["scale"])) >= 2.0 * SCALE_STEP * (1.0 - 1e-9) and not v.get("bracketed")
                    for v in matched.values()):
@@ -1008,9 +1074,12 @@ def _plain_noise(noise: TrackerNoise) -> dict:
             "sigma_time_s": float(noise.sigma_time_s)}
 
 
-def _named(model: NoiseModel, layouts, covariances, psd_sigma, stats, deflated, shape_fit=None
+def _named(model: NoiseModel, layouts, covariances, psd_sigma, stats, deflated, shape_fit=None, speed_sigma=None
            ) -> list[ParameterEstimate]:
+    from .speed_densities import CLASS_NAMES
+
     shape_fit = shape_fit or {}
+    speed_sigma = speed_sigma or {}
     out = []
     for t, layout in layouts.items():
         noise = model.trackers[t]
@@ -1062,4 +1131,11 @@ def _named(model: NoiseModel, layouts, covariances, psd_sigma, stats, deflated, 
         out.append(ParameterEstimate("motion.dof", float(model.motion_dof),
                                      float(sq) if sq is not None and np.isfinite(sq) else None,
                                      reason=None if sq is not None and np.isfinite(sq) else "given, not estimated"))
+    for c, scale in sorted((model.speed_scales or {}).items()):
+        log_sigma = speed_sigma.get(c)
+        out.append(ParameterEstimate(f"motion.speed_scale.{CLASS_NAMES[c]}", float(scale),
+                                     None if log_sigma is None or not np.isfinite(log_sigma) else
+                                     float(scale * log_sigma),
+                                     reason=None if log_sigma is not None and np.isfinite(log_sigma) else
+                                     "joined to a neighbouring class's scale"))
     return out

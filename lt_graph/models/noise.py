@@ -18,8 +18,10 @@ dof/2)``; Lange, Little & Taylor 1989), for the heavy tails real logs show.
 
 A :class:`NoiseModel` also carries the motion densities it was estimated with (``psd``, replacing the
 scene's ``[motion] psd`` and the smoother's jerk floor), so that a smooth with it is the model the
-estimate describes, and with ``motion_dof`` a Student-t process noise of that many degrees of freedom
-(each interval's density a scale mixture, :mod:`lt_graph.graph.heavy_motion`).  :mod:`lt_graph.graph.noise_estimation` estimates one from a log.
+estimate describes, with ``motion_dof`` a Student-t process noise of that many degrees of freedom
+(each interval's density a scale mixture, :mod:`lt_graph.graph.heavy_motion`), and with ``speed_scales``
+each speed class's density scale (:mod:`lt_graph.graph.speed_densities`).
+:mod:`lt_graph.graph.noise_estimation` estimates one from a log.
 """
 
 from __future__ import annotations
@@ -76,6 +78,8 @@ class NoiseModel:
     dof: float | None = None
     psd: Mapping[str, float] | None = None
     motion_dof: float | None = None
+    # {speed class: density scale} of lt_graph.graph.speed_densities (None: one density at every speed)
+    speed_scales: Mapping[int, float] | None = None
 
     def reading_covariances(self, log: Log, scene: Scene, velocity_m_s: np.ndarray | None = None,
                             base: np.ndarray | None = None) -> np.ndarray:
@@ -169,7 +173,7 @@ def timing_directions(tracker, readings: np.ndarray, velocity_m_s: np.ndarray) -
 def is_noise_parameter(name: str) -> bool:
     """Whether a ``parameters.json`` name is a noise estimate's (``T1.sigma_range_m``, ``T1.sigma_time_s``,
     ``T1.noise_dof``, ``motion.psd.ca``, ``motion.dof``, ...), not an instrument unknown."""
-    if name.startswith("motion.psd.") or name == "motion.dof":
+    if name.startswith(("motion.psd.", "motion.speed_scale.")) or name == "motion.dof":
         return True
     quantity = name.split(".", 1)[-1]
     return quantity.startswith("sigma_") or quantity == "noise_dof"
@@ -177,7 +181,8 @@ def is_noise_parameter(name: str) -> bool:
 
 def noise_model_from_parameters(parameters, scene: Scene) -> NoiseModel | None:
     """The :class:`NoiseModel` a ``parameters.json`` of an estimate holds (``T1.sigma_range_m``,
-    ``T1.sigma_range_m_per_m``, ``T1.sigma_time_s``, ``T1.noise_dof``, ``motion.psd.ca``, ``motion.dof``, ...), for a later
+    ``T1.sigma_range_m_per_m``, ``T1.sigma_time_s``, ``T1.noise_dof``, ``motion.psd.ca``, ``motion.dof``,
+    ``motion.speed_scale.1_10mm_s``, ...), for a later
     smooth or replay; None when it holds no noise estimate.  Components it does not name keep the scene's."""
     values = {p.name: p.value for p in parameters.parameters if not np.ndim(p.value)}
     trackers: dict[str, TrackerNoise] = {}
@@ -200,4 +205,8 @@ def noise_model_from_parameters(parameters, scene: Scene) -> NoiseModel | None:
     if not trackers and not psd:
         return None
     motion_dof = float(values["motion.dof"]) if "motion.dof" in values else None
-    return NoiseModel(trackers, dof, psd or None, motion_dof)
+    from ..graph.speed_densities import CLASS_NAMES
+
+    speed = {c: float(values[f"motion.speed_scale.{name}"]) for c, name in enumerate(CLASS_NAMES)
+             if f"motion.speed_scale.{name}" in values}
+    return NoiseModel(trackers, dof, psd or None, motion_dof, speed or None)

@@ -40,6 +40,8 @@ def noise_section(report: Report, estimate, title: str) -> None:
         unit, factor = display_unit(p.name)
         if p.name.startswith("motion.psd."):
             unit, factor = "m^2/s^5 (ca, ct) or m^2/s^3 (cv)", 1.0
+        elif p.name.startswith("motion.speed_scale."):
+            unit, factor = "x each mode's density", 1.0
         sigma = "null" if p.sigma is None else f"{p.sigma * factor:.4g}"
         rows.append([p.name, f"{p.value * factor:.5g}", sigma, unit, p.reason or ""])
     s.table(["name", "estimate", "sigma", "unit", "note"], rows, "The noise estimates (parameters.json).")
@@ -51,6 +53,7 @@ def noise_section(report: Report, estimate, title: str) -> None:
                 "The log's resolution per reading component: a floor of its noise.")
     for note in estimate.notes:
         s.note(note)
+    _speed_figure(s, estimate)
     moves = [h["largest_move_sigma"] for h in estimate.history]
     if len(moves) > 1:
         fig, ax = plt.subplots(figsize=(6, 2.6))
@@ -58,3 +61,30 @@ def noise_section(report: Report, estimate, title: str) -> None:
         ax.set_xlabel("iteration"), ax.set_ylabel("largest change [sigma]")
         ax.set_title("Convergence of the noise estimate")
         s.figure(fig, "The largest change of any noise unknown per iteration, in units of its sigma.")
+
+
+def _speed_figure(s, estimate) -> None:
+    """The speed schedule's density scale per class (:mod:`lt_graph.graph.speed_densities`), with its sigma."""
+    from ..graph.speed_densities import CLASS_NAMES, SPEED_EDGES_M_S
+
+    scales = {p.name.rsplit(".", 1)[1]: p for p in estimate.parameters if p.name.startswith("motion.speed_scale.")}
+    if not scales:
+        return
+    edges = [0.0] + [e * 1e3 for e in SPEED_EDGES_M_S]
+    labels = [f"{a:g}-{b:g}" for a, b in zip(edges[:-1], edges[1:])] + [f"> {edges[-1]:g}"]
+    fig, ax = plt.subplots(figsize=(6, 2.6))
+    for c, name in enumerate(CLASS_NAMES):
+        p = scales.get(name)
+        if p is None:
+            continue
+        error = None if p.sigma is None else [[p.value - p.value * np.exp(-p.sigma / p.value)],
+                                              [p.value * np.exp(p.sigma / p.value) - p.value]]
+        ax.bar(c, p.value, color="C0", alpha=0.7)
+        if error is not None:
+            ax.errorbar(c, p.value, yerr=error, color="k", capsize=3)
+    ax.set_yscale("log"), ax.axhline(1.0, color="0.5", lw=0.8)
+    ax.set_xticks(range(len(labels)), labels), ax.set_xlabel("smoothed speed [mm/s]")
+    ax.set_ylabel("density scale")
+    ax.set_title("Motion densities scheduled by speed")
+    s.figure(fig, "Each speed class's density scale (times each mode's density), matched to its own held-out "
+                  "readings, with its 1-sigma interval; a class not shown holds no readings.")

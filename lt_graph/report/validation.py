@@ -33,12 +33,14 @@ _MEANING = {
 #: simulations (docs/noise.md)
 _BAND_ADVICE = {
     ("rest", "sigmas too large"): "At rest the predictions are too wide: the stand-stills carry a moving mode's "
-                                  "density. The rest mode (--rest-speed M_S, rest_speed_m_s=) gives them a density "
-                                  "of their own, estimated with --noise estimate.",
+                                  "density. --noise estimate schedules the densities by speed (each decade of speed "
+                                  "its own scale, matched to its held-out readings); the rest mode (--rest-speed "
+                                  "M_S, rest_speed_m_s=) gives stand-stills a density of their own instead.",
     ("slow", "sigmas too large"): "In the slow band the predictions are too wide: gentle stretches carry a density "
-                                  "fitted on livelier motion. With the rest mode, a higher --rest-speed gives the "
-                                  "gentle stretches next to the stand-stills the rest density (0.02 m/s on the real "
-                                  "T-Probe stream, docs/noise.md).",
+                                  "fitted on livelier motion. --noise estimate schedules the densities by speed; "
+                                  "with the rest mode, a higher --rest-speed gives the gentle stretches next to the "
+                                  "stand-stills the rest density (0.02 m/s on the real T-Probe stream, "
+                                  "docs/noise.md).",
     ("rest", "tails heavier than the model"): "At rest a few predictions are far off: the stand-stills' vibration "
                                               "comes and goes. --noise estimate fits a Student-t process noise "
                                               "where the data call for it.",

@@ -17,7 +17,7 @@ from scipy import stats
 from lt_graph.graph.noise_estimation import (
     REST_SEARCH_STEPS,
     ReadingStatistics,
-    _bracketed_rest_scale,
+    _bracketed_scale,
     estimate_noise,
     iterated_density_match,
     held_out_nis,
@@ -80,7 +80,8 @@ def test_densities_far_too_small_are_matched_back_to_a_held_out_nis_of_three():
     low = replace(model, psd={m: (q * 0.25 if m != "rest" else q) for m, q in model.psd.items()})
     before, n = _moving_mean(sim.log, sim.scene, options, low)
     matched, info = matched_density_scales(sim.log, sim.scene, options, low,
-                                           predictive_statistics(sim.log, sim.scene, options, low))
+                                           predictive_statistics(sim.log, sim.scene, options, low),
+                                           speed_schedule=False)  # the moving group (the speed classes: their own test)
     assert before > 3.0 + 5 * np.sqrt(6.0 / n)
     assert info["moving"]["scale"] > 1.6
     assert info["moving"]["readings"] == n
@@ -98,8 +99,8 @@ def test_densities_more_than_the_clamp_off_are_matched_in_rounds():
     model = estimate_noise(sim.log, sim.scene, options, predictive=0, max_iterations=3, motion_dof=None).model
     low = replace(model, psd={m: (q * 0.1 if m != "rest" else q) for m, q in model.psd.items()})
     stats = predictive_statistics(sim.log, sim.scene, options, low)
-    once, _ = matched_density_scales(sim.log, sim.scene, options, low, stats)
-    matched, rounds = iterated_density_match(sim.log, sim.scene, options, low, stats)
+    once, _ = matched_density_scales(sim.log, sim.scene, options, low, stats, speed_schedule=False)
+    matched, rounds = iterated_density_match(sim.log, sim.scene, options, low, stats, speed_schedule=False)
     assert rounds[0][0]["moving"]["scale"] == pytest.approx(1.6 ** 2)
     assert len(rounds) >= 2
     total = np.prod([r["moving"]["scale"] for r, _ in rounds if "moving" in r])
@@ -112,14 +113,15 @@ def test_densities_more_than_the_clamp_off_are_matched_in_rounds():
 
 def test_a_log_whose_readings_decide_their_predictions_keeps_its_densities():
     """The cube at 1 kHz: a held-out reading is predicted by its neighbours 1 ms away, its NIS hardly moves with the
-    densities (less than MIN_RESPONSE over 1/1.6..1.6), and the match leaves them as Förstner's update gave them."""
+    densities (less than MIN_RESPONSE over 1/1.6..1.6), and the match leaves them as Förstner's update gave them,
+    speed classes and all (the default schedule)."""
     sim = simulate("cube", seed=1003, duration_scale=0.06)
     options = SmootherOptions(progress=False)
     model = estimate_noise(sim.log, sim.scene, options, predictive=0, max_iterations=3).model
     matched, info = matched_density_scales(sim.log, sim.scene, options, model,
                                            predictive_statistics(sim.log, sim.scene, options, model))
     assert info == {}
-    assert matched.psd == model.psd
+    assert matched.psd == model.psd and matched.speed_scales is None
 
 
 def _plateau_then_fall(z, plateau_until, level):
@@ -136,8 +138,8 @@ def test_a_rest_density_that_moves_its_nis_only_decades_away_is_found_by_the_sea
     z = z / z.mean()
     rows = np.ones(len(z), bool)
     response = _plateau_then_fall(z, 3.0, 1.5 * 3.0)
-    psd = {"cv": 1e-3, "rest": 1e-6}
-    u, log_sigma, tried = _bracketed_rest_scale(response, rows, 3.0, float(np.mean(response(0.0))), psd)
+    bounds = (math.log(1e-3), math.log(1e3))  # down to REST_SEARCH_DOWN, up to the CV density 1e3 x the rest's
+    u, log_sigma, tried = _bracketed_scale(response, rows, 3.0, float(np.mean(response(0.0))), bounds)
     grid = np.linspace(0.0, math.log(1e3), 20001)
     scan = grid[np.argmin([abs(np.mean(response(g)) - 3.0) for g in grid])]
     assert u == pytest.approx(scan, abs=0.05)
@@ -150,13 +152,13 @@ def test_the_rest_search_leaves_a_density_whose_nis_is_right_or_out_of_reach():
     z = np.random.default_rng(8).chisquare(3, 400)
     z = z / z.mean()
     rows = np.ones(len(z), bool)
-    psd = {"cv": 1e-3, "rest": 1e-6}
+    bounds = (math.log(1e-3), math.log(1e3))
     right = _plateau_then_fall(z, 3.0, 3.0)
-    assert _bracketed_rest_scale(right, rows, 3.0, float(np.mean(right(0.0))), psd) is None
+    assert _bracketed_scale(right, rows, 3.0, float(np.mean(right(0.0))), bounds) is None
     # too tight at rest even at the CV density (the readings' own noise too small there): nothing to match
     never = _plateau_then_fall(z, 100.0, 6.0)
-    assert _bracketed_rest_scale(never, rows, 3.0, float(np.mean(never(0.0))), psd) is None
+    assert _bracketed_scale(never, rows, 3.0, float(np.mean(never(0.0))), bounds) is None
     # too loose: searched downwards, found where the (rising) NIS reaches the dof
     loose = lambda u: z * 2.0 * math.exp(-u)  # noqa: E731 - the NIS grows as the density shrinks
-    u, _, _ = _bracketed_rest_scale(loose, rows, 3.0, float(np.mean(loose(0.0))), psd)
+    u, _, _ = _bracketed_scale(loose, rows, 3.0, float(np.mean(loose(0.0))), bounds)
     assert u == pytest.approx(-math.log(1.5), abs=0.05)
