@@ -126,7 +126,7 @@ def smooth_batched(log: Log, scene: Scene, options):
             solves.append(result)
     base = None
     if options.noise is not None and getattr(options.noise, "speed_scales", None) and n_epochs > 1:
-        from .speed_densities import interval_speed_scales
+        from ..models.speed_densities import interval_speed_scales
 
         _say(options, "speed-scheduled motion densities")
         for _ in range(SPEED_PASSES):  # the classes follow the smoothed speeds

@@ -63,7 +63,7 @@ def process_distances(problem, values, motion: dict | None = None) -> tuple[np.n
 def student_scales(problem, values, dof: float, base: np.ndarray | None = None) -> np.ndarray:
     """Each interval's density scale ``1 / lambda_k`` (module docstring) at ``values``; 1 for switches.
     ``base``: each interval's density scale before the t's (the speed schedule's,
-    :mod:`lt_graph.graph.speed_densities`): the t's weight is of the distance at that density, and multiplies it."""
+    :mod:`lt_graph.models.speed_densities`): the t's weight is of the distance at that density, and multiplies it."""
     d2, p = process_distances(problem, values)
     if base is None:
         return np.where(p > 0, (dof + d2) / (dof + np.maximum(p, 1)), 1.0)

@@ -26,7 +26,7 @@ variances of observation groups).  Each iteration smooths with the current noise
 After the iterations, kinematic logs get two refinements from held-out innovations (each reading predicted by a
 smooth without it, :func:`predictive_statistics`): the readings' noise refitted to them (the cross-validated
 likelihood), then the motion densities scaled so that the held-out NIS is their dof, one scale per decade of
-speed (:mod:`lt_graph.graph.speed_densities`), or with the rest mode one for the moving modes and one for the
+speed (:mod:`lt_graph.models.speed_densities`), or with the rest mode one for the moving modes and one for the
 rest mode (innovation covariance matching, Mehra 1972: :func:`matched_density_scales`).
 
 The fixed point is the (restricted) maximum-likelihood estimate, EM's fixed point, reached in a few
@@ -484,7 +484,7 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
     the motion densities scaled to the held-out innovations (:func:`matched_density_scales`); ``motion_dof``:
     the process noise's Student-t shape, "auto" (estimated, kept when the likelihood ratio says so), a number
     (held) or None (Gaussian motion); ``speed_schedule``: the match per speed class
-    (:mod:`lt_graph.graph.speed_densities`; None: :data:`SPEED_SCHEDULE`, on; off with the rest mode).
+    (:mod:`lt_graph.models.speed_densities`; None: :data:`SPEED_SCHEDULE`, on; off with the rest mode).
     ``options``: the :class:`~lt_graph.graph.smoother.SmootherOptions` of the smooths (the batched engine).
     One full smooth (IMM front end, modes) with the scene's noise, then each iteration re-solves with the
     modes held (a mode sequence that followed every density would feed back into them) from the last solution.
@@ -659,7 +659,7 @@ MIN_RESPONSE = 0.1
 #: rounds of the density match at most: a round whose scale reaches its clamp (the line's extrapolation,
 #: ``SCALE_STEP`` twice) is followed by another from there
 MATCH_ROUNDS = 3
-#: the density match per speed class (:mod:`lt_graph.graph.speed_densities`) by default
+#: the density match per speed class (:mod:`lt_graph.models.speed_densities`) by default
 SPEED_SCHEDULE = True
 #: a speed class's density scale is searched upwards at most this far
 CLASS_SEARCH_UP = 1e3
@@ -696,7 +696,7 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
                            speed_schedule: bool | None = None) -> tuple[NoiseModel, dict]:
     """The motion densities scaled so that the held-out readings' mean NIS equals their dof, per group: with
     ``speed_schedule`` (None: :data:`SPEED_SCHEDULE`) and without the rest mode, each speed class of
-    :mod:`lt_graph.graph.speed_densities` (its scale goes to ``model.speed_scales``; classes of fewer than
+    :mod:`lt_graph.models.speed_densities` (its scale goes to ``model.speed_scales``; classes of fewer than
     :data:`MIN_MATCH_READINGS` held-out readings joined to a neighbour); else the moving readings (every density
     but the rest mode's; smoothed speed at or above the rest mode's bound, or the validation's at-rest band,
     5 mm/s, without the rest mode) and, with the rest mode, the readings at rest (the ``rest`` density).
@@ -717,9 +717,9 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
     for ``log dof``, clamped to ``[1/1.6^2, 1.6^2]`` (:func:`estimate_noise` goes on from a clamped scale, at most
     :data:`MATCH_ROUNDS` rounds); the log-scale's sigma follows from the mean's sampling
     sigma ``sqrt(2 dof / n)`` through the line's slope.  The rest group where that line is flat, and a speed
-    class where it is flat or its solution beyond the clamp, are searched over decades instead
-    (:func:`_bracketed_scale`).  Returns ``(model, {group: scale dict})``."""
-    from .speed_densities import CLASS_NAMES, speed_class
+    class whose solution lies beyond the clamp, are searched over decades instead (:func:`_bracketed_scale`);
+    a flat speed class is left as it is, as the moving group.  Returns ``(model, {group: scale dict})``."""
+    from ..models.speed_densities import CLASS_NAMES, speed_class
     from .validation import BANDS
 
     rest_speed = getattr(options, "rest_speed_m_s", None)
@@ -781,9 +781,10 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
         slope, intercept = np.polyfit(us, np.log(means), 1)
         log_sigma = math.sqrt(2.0 * dof / n) / dof / abs(slope) if slope else math.inf
         flat = not slope < 0.0 or abs(slope) * 2.0 * h < MIN_RESPONSE or log_sigma > h
-        # a speed class beyond the line's reach is searched too (its response flattens where R takes over)
+        # a speed class beyond the line's reach is searched too (its response flattens where R takes over); a
+        # flat one is left as it is, as the moving group (at 1 kHz its readings decide its predictions)
         beyond = group in classes and not flat and abs((math.log(dof) - intercept) / slope) > 2.0 * h
-        if (flat and (group == "rest" or group in classes)) or beyond:
+        if (flat and group == "rest") or beyond:
             if group == "rest":
                 bounds = (math.log(REST_SEARCH_DOWN), math.log(max(model.psd.get("cv", model.psd["rest"])
                                                                   / model.psd["rest"], 1.0)))
@@ -1076,7 +1077,7 @@ def _plain_noise(noise: TrackerNoise) -> dict:
 
 def _named(model: NoiseModel, layouts, covariances, psd_sigma, stats, deflated, shape_fit=None, speed_sigma=None
            ) -> list[ParameterEstimate]:
-    from .speed_densities import CLASS_NAMES
+    from ..models.speed_densities import CLASS_NAMES
 
     shape_fit = shape_fit or {}
     speed_sigma = speed_sigma or {}

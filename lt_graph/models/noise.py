@@ -20,7 +20,7 @@ A :class:`NoiseModel` also carries the motion densities it was estimated with (`
 scene's ``[motion] psd`` and the smoother's jerk floor), so that a smooth with it is the model the
 estimate describes, with ``motion_dof`` a Student-t process noise of that many degrees of freedom
 (each interval's density a scale mixture, :mod:`lt_graph.graph.heavy_motion`), and with ``speed_scales``
-each speed class's density scale (:mod:`lt_graph.graph.speed_densities`).
+each speed class's density scale (:mod:`lt_graph.models.speed_densities`).
 :mod:`lt_graph.graph.noise_estimation` estimates one from a log.
 """
 
@@ -33,6 +33,7 @@ import numpy as np
 
 from ..types import Log, Scene
 from .readings import TrackerPose, instrument_of
+from .speed_densities import CLASS_NAMES
 from .spherical import point_from_reading, reading_jacobian
 
 __all__ = ["TrackerNoise", "NoiseModel", "COMPONENTS", "reading_distances", "timing_directions",
@@ -78,7 +79,7 @@ class NoiseModel:
     dof: float | None = None
     psd: Mapping[str, float] | None = None
     motion_dof: float | None = None
-    # {speed class: density scale} of lt_graph.graph.speed_densities (None: one density at every speed)
+    # {speed class: density scale} of lt_graph.models.speed_densities (None: one density at every speed)
     speed_scales: Mapping[int, float] | None = None
 
     def reading_covariances(self, log: Log, scene: Scene, velocity_m_s: np.ndarray | None = None,
@@ -205,8 +206,6 @@ def noise_model_from_parameters(parameters, scene: Scene) -> NoiseModel | None:
     if not trackers and not psd:
         return None
     motion_dof = float(values["motion.dof"]) if "motion.dof" in values else None
-    from ..graph.speed_densities import CLASS_NAMES
-
     speed = {c: float(values[f"motion.speed_scale.{name}"]) for c, name in enumerate(CLASS_NAMES)
              if f"motion.speed_scale.{name}" in values}
     return NoiseModel(trackers, dof, psd or None, motion_dof, speed or None)

@@ -64,8 +64,8 @@ def noise_section(report: Report, estimate, title: str) -> None:
 
 
 def _speed_figure(s, estimate) -> None:
-    """The speed schedule's density scale per class (:mod:`lt_graph.graph.speed_densities`), with its sigma."""
-    from ..graph.speed_densities import CLASS_NAMES, SPEED_EDGES_M_S
+    """The speed schedule's density scale per class (:mod:`lt_graph.models.speed_densities`), with its sigma."""
+    from ..models.speed_densities import CLASS_NAMES, SPEED_EDGES_M_S
 
     scales = {p.name.rsplit(".", 1)[1]: p for p in estimate.parameters if p.name.startswith("motion.speed_scale.")}
     if not scales:

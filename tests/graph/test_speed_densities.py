@@ -1,4 +1,4 @@
-"""Speed-scheduled motion densities (lt_graph.graph.speed_densities): each interval's density scaled by its speed
+"""Speed-scheduled motion densities (lt_graph.models.speed_densities): each interval's density scaled by its speed
 class's, the classes' scales matched to their own held-out readings (noise_estimation.matched_density_scales).
 
 Why: on the real T-Probe streams one density per mode is too large slow and too small fast (docs/noise.md); the
@@ -23,7 +23,7 @@ from lt_graph.graph.noise_estimation import (
     predictive_statistics,
 )
 from lt_graph.graph.smoother import SmootherOptions
-from lt_graph.graph.speed_densities import CLASS_NAMES, SPEED_EDGES_M_S, interval_speed_scales, speed_class
+from lt_graph.models.speed_densities import CLASS_NAMES, SPEED_EDGES_M_S, interval_speed_scales, speed_class
 from lt_graph.io.parameters import ParameterSet
 from lt_graph.models.noise import NoiseModel, TrackerNoise, is_noise_parameter, noise_model_from_parameters
 from lt_graph.sim import simulate
