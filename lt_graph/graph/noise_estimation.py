@@ -123,7 +123,7 @@ class ReadingStatistics:
     # the prediction's own covariance added to R (a held-out reading's J P J^T, :func:`predictive_statistics`);
     # None: ``error`` is a smoothed residual, deflated by its leverage before the fit
     offset: np.ndarray | None = None
-    speed: np.ndarray | None = None  # (n,) the target's smoothed speed at each held-out reading [m/s]
+    speed: np.ndarray | None = None  # (n,) the target's smoothed speed at each held-out reading [m/s]; NaN: a point
     _patterns: list | None = None
 
     def patterns(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -752,17 +752,19 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
         return np.concatenate(nis), np.concatenate(k), np.concatenate([s.speed for s in mine])
 
     nis0, components, speed = nis_and_speed(stats)
+    # a static point's held-out reading (speed NaN) is no motion's: in no speed class
+    klass = np.where(np.isfinite(speed), speed_class(np.nan_to_num(speed)), -1)
     if speed_on:
-        classes = _class_groups(speed_class(speed), CLASS_NAMES)
+        classes = _class_groups(klass[klass >= 0], CLASS_NAMES)
     # the moving group is the readings whose prediction the moving densities govern: a target at rest (below the
     # rest mode's bound, or the validation's at-rest band without it) is predicted by its readings and, with the
     # rest mode, by the rest density; its NIS would pull the moving densities' match off
-    still = speed < (rest_speed if rest_on else BANDS[0][2])
+    still = ~(speed >= (rest_speed if rest_on else BANDS[0][2]))
     membership = {} if speed_on else {"moving": ~still}
     if rest_on:
         membership["rest"] = still
     for g, cs in classes.items():
-        membership[g] = np.isin(speed_class(speed), cs)
+        membership[g] = np.isin(klass, cs)
     samples = {0.0: nis0}
     for u in (-h, h):
         nis_u, _, _ = nis_and_speed(predictive_statistics(log, scene, options, at({g: u for g in membership})))
@@ -830,8 +832,10 @@ def _class_groups(klass: np.ndarray, names) -> dict[str, list[int]]:
 
 #: the rest density's search downwards reaches this factor below its estimate at most
 REST_SEARCH_DOWN = 1e-3
-#: evaluations (two-fold held-out smooths) of the rest density's bracketed search at most
+#: evaluations (two-fold held-out smooths) of a bracketed search at most
 REST_SEARCH_STEPS = 8
+#: a bracketed search's first step outwards (log scale): a decade
+SEARCH_FIRST_STEP = math.log(10.0)
 
 
 def _bracketed_scale(mean_at_scale, rows, dof: float, mean_now: float, bounds: tuple[float, float]):
@@ -843,9 +847,10 @@ def _bracketed_scale(mean_at_scale, rows, dof: float, mean_now: float, bounds: t
     Why a search: near its Förstner estimate a small density may not move the NIS at all (the readings decide
     a stand-still's path) while that NIS is far from ``dof``; it then moves it steeply once the density is a
     few decades larger (figures of a real stream: docs/noise.md), which a line through 1/1.6, 1, 1.6 cannot
-    see.  The held-out mean NIS falls with the density, so a bisection in its log finds the crossing: for the
-    rest mode upwards at most to the CV density (a stand-still is no livelier than the cruise) and downwards
-    at most :data:`REST_SEARCH_DOWN`, for a speed class within :data:`CLASS_SEARCH_DOWN`,
+    see.  The held-out mean NIS falls with the density: steps outwards in its log (a decade, then doubling)
+    bracket the crossing, a bisection closes in on it, at most :data:`REST_SEARCH_STEPS` evaluations in all;
+    for the rest mode upwards at most to the CV density (a stand-still is no livelier than the cruise) and
+    downwards at most :data:`REST_SEARCH_DOWN`, for a speed class within :data:`CLASS_SEARCH_DOWN`,
     :data:`CLASS_SEARCH_UP`.  The answer is interpolated in ``(log s, log mean)`` between the bracketing pair;
     its sigma follows from the mean's sampling sigma through that pair's slope.  A crossing where that slope is as
     flat as the line's test (:data:`MIN_RESPONSE`, a log-sigma above the step) is no answer: there the NIS is
@@ -855,12 +860,10 @@ def _bracketed_scale(mean_at_scale, rows, dof: float, mean_now: float, bounds: t
     sampling = math.sqrt(2.0 * dof / max(int(np.sum(rows)), 1))
     if abs(mean_now - dof) < 3.0 * sampling:
         return None
-    if mean_now > dof:  # too tight at rest: a larger density
-        if bounds[1] < SCALE_STEP:
-            return None
-        lo, hi = 0.0, bounds[1]
-    else:
-        lo, hi = bounds[0], 0.0
+    sign = 1.0 if mean_now > dof else -1.0  # too tight: a larger density; too loose: a smaller one
+    limit = bounds[1] if sign > 0.0 else -bounds[0]
+    if limit < SCALE_STEP:
+        return None
 
     def mean(u):
         if u not in tried:
@@ -870,12 +873,21 @@ def _bracketed_scale(mean_at_scale, rows, dof: float, mean_now: float, bounds: t
             tried[u] = float(np.mean(nis[rows & np.isfinite(nis)]))
         return tried[u]
 
-    end = hi if mean_now > dof else lo
-    if not math.isfinite(mean(end)) or (mean(end) - dof) * (mean_now - dof) > 0.0:
-        return None  # the whole range stays on one side of dof
-    for _ in range(REST_SEARCH_STEPS - 1):
-        if hi - lo < SCALE_STEP:
+    # outwards first, a decade and then doubling steps in the log (the far end only where it is needed: a
+    # smooth at a millionth of the density is a slow one), then a bisection of the bracket
+    inner, step = 0.0, SEARCH_FIRST_STEP
+    while True:
+        outer = min(step, limit)
+        value = mean(sign * outer)
+        if not math.isfinite(value):
+            return None
+        if (value - dof) * (mean_now - dof) <= 0.0:
             break
+        if outer >= limit:
+            return None  # the whole range stays on one side of dof
+        inner, step = outer, 2.0 * step
+    lo, hi = sorted((sign * inner, sign * outer))
+    while hi - lo >= SCALE_STEP and len(tried) <= REST_SEARCH_STEPS:
         mid = 0.5 * (lo + hi)
         value = mean(mid)
         if not math.isfinite(value):
@@ -965,7 +977,7 @@ def predictive_statistics(log: Log, scene: Scene, options, model: NoiseModel, fo
                                      reading_distances(tracker, readings[rows]),
                                      timing_directions(tracker, readings[rows], velocity),
                                      offset=np.concatenate([c[2] for c in chunks]),
-                                     speed=np.linalg.norm(velocity, axis=1)))
+                                     speed=np.where(log.kinematic[rows], np.linalg.norm(velocity, axis=1), np.nan)))
     return out
 
 
