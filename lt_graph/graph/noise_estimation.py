@@ -800,10 +800,6 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
                 out[group] = {"scale": math.exp(u_best), "log_sigma": log_sigma, "modes": groups.get(group, []),
                               "readings": n, "bracketed": True,
                               "mean_nis": {f"{math.exp(u):.4g}": v for u, v in sorted(tried.items())}}
-                if group in classes:
-                    out[group]["speed_classes"] = classes[group]
-                continue
-            if not beyond:
                 continue
         if flat:  # the NIS hardly moves with the densities (R dominates): nothing they should be fitted to
             continue
@@ -811,8 +807,8 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
         chosen[group] = u_best
         out[group] = {"scale": math.exp(u_best), "log_sigma": log_sigma, "modes": groups.get(group, []),
                       "readings": n, "mean_nis": {f"{math.exp(u):.4g}": float(v) for u, v in zip(us, means)}}
-        if group in classes:
-            out[group]["speed_classes"] = classes[group]
+    for group in out.keys() & classes.keys():
+        out[group]["speed_classes"] = classes[group]
     return (at({g: chosen.get(g, 0.0) for g in membership}) if chosen else model), out
 
 
@@ -1150,5 +1146,5 @@ def _named(model: NoiseModel, layouts, covariances, psd_sigma, stats, deflated, 
                                      None if log_sigma is None or not np.isfinite(log_sigma) else
                                      float(scale * log_sigma),
                                      reason=None if log_sigma is not None and np.isfinite(log_sigma) else
-                                     "joined to a neighbouring class's scale"))
+                                     "not matched: its held-out NIS hardly moved with its density"))
     return out

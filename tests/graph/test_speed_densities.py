@@ -86,7 +86,7 @@ def test_speed_scales_go_to_parameters_and_back():
     assert by_name["motion.speed_scale.below_1mm_s"].value == 0.02
     assert by_name["motion.speed_scale.below_1mm_s"].sigma == pytest.approx(0.01)
     assert by_name["motion.speed_scale.above_100mm_s"].sigma == pytest.approx(0.14)
-    assert by_name["motion.speed_scale.1_10mm_s"].sigma is None  # never matched alone: no sigma of its own
+    assert by_name["motion.speed_scale.1_10mm_s"].sigma is None  # never matched: no sigma
     assert all(is_noise_parameter(p.name) for p in named)
     back = noise_model_from_parameters(ParameterSet(named, None, 0), sim.scene)
     assert back.speed_scales == {0: 0.02, 1: 0.3, 3: 1.4}

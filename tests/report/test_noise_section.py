@@ -19,7 +19,7 @@ def test_speed_scales_get_a_row_each_and_a_figure():
     noise_section(report, _estimate([
         ParameterEstimate("motion.psd.ca", 2.0, 0.1),
         ParameterEstimate("motion.speed_scale.below_1mm_s", 0.0012, 0.0003),
-        ParameterEstimate("motion.speed_scale.1_10mm_s", 0.19, None, reason="joined to a neighbouring class's scale"),
+        ParameterEstimate("motion.speed_scale.1_10mm_s", 0.19, None, reason="not matched: its held-out NIS hardly moved with its density"),
         ParameterEstimate("motion.speed_scale.above_100mm_s", 0.6, 0.05)]), "log")
     html = report.render()
     assert "motion.speed_scale.below_1mm_s" in html and "x each mode&#x27;s density" in html
