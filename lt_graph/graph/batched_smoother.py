@@ -20,6 +20,7 @@ import gtsam
 import numpy as np
 
 from ..io.parameters import ParameterSet
+from ..models.speed_densities import interval_speed_scales
 from ..types import Log, Scene
 from .arrow import NotPositiveDefinite
 from .batch_solver import optimize_batched
@@ -126,8 +127,6 @@ def smooth_batched(log: Log, scene: Scene, options):
             solves.append(result)
     base = None
     if options.noise is not None and getattr(options.noise, "speed_scales", None) and n_epochs > 1:
-        from ..models.speed_densities import interval_speed_scales
-
         _say(options, "speed-scheduled motion densities")
         for _ in range(SPEED_PASSES):  # the classes follow the smoothed speeds
             base = interval_speed_scales(result.values.states, options.noise.speed_scales)

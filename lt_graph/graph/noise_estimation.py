@@ -63,6 +63,7 @@ from scipy.special import gammaln
 from .heavy_motion import PSD_ROWS, effective_dof, fit_motion_dof, process_distances, reweight_motion
 from ..models.noise import COMPONENTS, NoiseModel, TrackerNoise, reading_distances, timing_directions
 from ..models.readings import instrument_of
+from ..models.speed_densities import CLASS_LABELS, CLASS_NAMES, speed_class
 from ..types import Log, ParameterEstimate, Scene
 
 __all__ = ["NoiseEstimate", "estimate_noise", "iterated_density_match", "HEAVY_TAIL_LR", "reading_statistics", "fit_reading_noise"]
@@ -630,12 +631,13 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
                             psd_sigma[m] = (math.hypot(sq * scale["scale"], psd_after[m] * scale["log_sigma"]), n)
                     for c in scale.get("speed_classes", ()):  # a speed class's scale: its last round's sigma
                         speed_sigma[c] = scale["log_sigma"]
-                    seen = total.setdefault(group, {"scale": 1.0, "modes": scale["modes"], "rounds": 0})
+                    seen = total.setdefault(group, {"scale": 1.0, "modes": scale["modes"], "rounds": 0,
+                                                    "speed_classes": scale.get("speed_classes", [])})
                     seen.update(scale=seen["scale"] * scale["scale"], readings=scale["readings"],
                                 rounds=seen["rounds"] + 1)
             for group, seen in total.items():
                 what = f"the {group} densities ({', '.join(seen['modes'])})" if seen["modes"] else \
-                    f"the motion densities at {group.replace('_', ' ').replace('+', ', ')}"
+                    f"the motion densities at {', '.join(CLASS_LABELS[c] for c in seen['speed_classes'])}"
                 notes.append(f"{what} were scaled by {seen['scale']:.3g} so that their held-out readings' mean NIS "
                              f"is their dof ({seen['readings']} readings, {seen['rounds']} round(s); innovation "
                              "covariance matching)")
@@ -719,7 +721,6 @@ def matched_density_scales(log: Log, scene: Scene, options, model: NoiseModel, s
     sigma ``sqrt(2 dof / n)`` through the line's slope.  The rest group where that line is flat, and a speed
     class whose solution lies beyond the clamp, are searched over decades instead (:func:`_bracketed_scale`);
     a flat speed class is left as it is, as the moving group.  Returns ``(model, {group: scale dict})``."""
-    from ..models.speed_densities import CLASS_NAMES, speed_class
     from .validation import BANDS
 
     rest_speed = getattr(options, "rest_speed_m_s", None)
@@ -829,7 +830,7 @@ def _class_groups(klass: np.ndarray, names) -> dict[str, list[int]]:
 #: the rest density's search downwards reaches this factor below its estimate at most
 REST_SEARCH_DOWN = 1e-3
 #: evaluations (two-fold held-out smooths) of a bracketed search at most
-REST_SEARCH_STEPS = 8
+SEARCH_STEPS = 8
 #: a bracketed search's first step outwards (log scale): a decade
 SEARCH_FIRST_STEP = math.log(10.0)
 
@@ -844,7 +845,7 @@ def _bracketed_scale(mean_at_scale, rows, dof: float, mean_now: float, bounds: t
     a stand-still's path) while that NIS is far from ``dof``; it then moves it steeply once the density is a
     few decades larger (figures of a real stream: docs/noise.md), which a line through 1/1.6, 1, 1.6 cannot
     see.  The held-out mean NIS falls with the density: steps outwards in its log (a decade, then doubling)
-    bracket the crossing, a bisection closes in on it, at most :data:`REST_SEARCH_STEPS` evaluations in all;
+    bracket the crossing, a bisection closes in on it, at most :data:`SEARCH_STEPS` evaluations in all;
     for the rest mode upwards at most to the CV density (a stand-still is no livelier than the cruise) and
     downwards at most :data:`REST_SEARCH_DOWN`, for a speed class within :data:`CLASS_SEARCH_DOWN`,
     :data:`CLASS_SEARCH_UP`.  The answer is interpolated in ``(log s, log mean)`` between the bracketing pair;
@@ -883,7 +884,7 @@ def _bracketed_scale(mean_at_scale, rows, dof: float, mean_now: float, bounds: t
             return None  # the whole range stays on one side of dof
         inner, step = outer, 2.0 * step
     lo, hi = sorted((sign * inner, sign * outer))
-    while hi - lo >= SCALE_STEP and len(tried) <= REST_SEARCH_STEPS:
+    while hi - lo >= SCALE_STEP and len(tried) <= SEARCH_STEPS:
         mid = 0.5 * (lo + hi)
         value = mean(mid)
         if not math.isfinite(value):
@@ -1085,8 +1086,6 @@ def _plain_noise(noise: TrackerNoise) -> dict:
 
 def _named(model: NoiseModel, layouts, covariances, psd_sigma, stats, deflated, shape_fit=None, speed_sigma=None
            ) -> list[ParameterEstimate]:
-    from ..models.speed_densities import CLASS_NAMES
-
     shape_fit = shape_fit or {}
     speed_sigma = speed_sigma or {}
     out = []

@@ -20,12 +20,14 @@ from typing import Mapping
 
 import numpy as np
 
-__all__ = ["SPEED_EDGES_M_S", "CLASS_NAMES", "speed_class", "interval_speed_scales"]
+__all__ = ["SPEED_EDGES_M_S", "CLASS_NAMES", "CLASS_LABELS", "speed_class", "interval_speed_scales"]
 
 #: the speed classes' edges [m/s]: class c holds speeds in [edge[c-1], edge[c])
 SPEED_EDGES_M_S = (1e-3, 1e-2, 1e-1)
 #: the classes' names (parameter names ``motion.speed_scale.<name>``)
 CLASS_NAMES = ("below_1mm_s", "1_10mm_s", "10_100mm_s", "above_100mm_s")
+#: and in words (notes, the report's figure)
+CLASS_LABELS = ("below 1 mm/s", "1-10 mm/s", "10-100 mm/s", "above 100 mm/s")
 _VELOCITY = (1, 4, 7)  # the velocity rows of the 10-state layout (lt_graph.models.motion)
 
 

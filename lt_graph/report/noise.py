@@ -65,13 +65,11 @@ def noise_section(report: Report, estimate, title: str) -> None:
 
 def _speed_figure(s, estimate) -> None:
     """The speed schedule's density scale per class (:mod:`lt_graph.models.speed_densities`), with its sigma."""
-    from ..models.speed_densities import CLASS_NAMES, SPEED_EDGES_M_S
+    from ..models.speed_densities import CLASS_LABELS, CLASS_NAMES
 
     scales = {p.name.rsplit(".", 1)[1]: p for p in estimate.parameters if p.name.startswith("motion.speed_scale.")}
     if not scales:
         return
-    edges = [0.0] + [e * 1e3 for e in SPEED_EDGES_M_S]
-    labels = [f"{a:g}-{b:g}" for a, b in zip(edges[:-1], edges[1:])] + [f"> {edges[-1]:g}"]
     fig, ax = plt.subplots(figsize=(6, 2.6))
     for c, name in enumerate(CLASS_NAMES):
         p = scales.get(name)
@@ -83,7 +81,7 @@ def _speed_figure(s, estimate) -> None:
         if error is not None:
             ax.errorbar(c, p.value, yerr=error, color="k", capsize=3)
     ax.set_yscale("log"), ax.axhline(1.0, color="0.5", lw=0.8)
-    ax.set_xticks(range(len(labels)), labels), ax.set_xlabel("smoothed speed [mm/s]")
+    ax.set_xticks(range(len(CLASS_LABELS)), CLASS_LABELS), ax.set_xlabel("smoothed speed")
     ax.set_ylabel("density scale")
     ax.set_title("Motion densities scheduled by speed")
     s.figure(fig, "Each speed class's density scale (times each mode's density), matched to its own held-out "

@@ -15,7 +15,7 @@ import pytest
 from scipy import stats
 
 from lt_graph.graph.noise_estimation import (
-    REST_SEARCH_STEPS,
+    SEARCH_STEPS,
     ReadingStatistics,
     _bracketed_scale,
     estimate_noise,
@@ -145,7 +145,7 @@ def test_a_rest_density_that_moves_its_nis_only_decades_away_is_found_by_the_sea
     assert u == pytest.approx(scan, abs=0.05)
     assert u == pytest.approx(3.0 + math.log(1.5), abs=0.05)
     assert 0.0 < log_sigma < 0.1  # sqrt(2 * 3 / 400) / 3 over a slope of 1
-    assert len(tried) <= REST_SEARCH_STEPS + 1
+    assert len(tried) <= SEARCH_STEPS + 1
 
 
 def test_the_rest_search_leaves_a_density_whose_nis_is_right_or_out_of_reach():
