@@ -33,6 +33,9 @@ is their dof, one scale per decade of speed (:mod:`lt_graph.models.speed_densiti
 for the moving modes and one for the rest mode (innovation covariance matching, Mehra 1972:
 :func:`matched_density_scales`).
 
+After the first smooth every estimated latency is held at its estimate (:func:`latencies_held`); the final
+smooth estimates it with the noise found.
+
 The fixed point is the (restricted) maximum-likelihood estimate, EM's fixed point, reached in a few
 iterations because the deflated residuals are unbiased at any current value (EM's update converges at the
 rate of the leverages instead).  The Student-t is taken when it beats the Gaussian by a likelihood ratio
@@ -1046,9 +1049,8 @@ def latencies_held(scene: Scene, parameters) -> Scene:
 
     Why: a tracker's latency shifts its readings along the path, ``p(t + tau) ~ p(t) + v(t) tau``, and the path's
     own time shift nearly undoes it; the latency is then held mostly by its prior, in a valley that is curved
-    (bilinear in ``v`` and ``tau``).  With readings of a micrometre (a Cartesian tracker's fitted noise) the
-    Gauss-Newton steps along that valley gain a per mille of the cost each, and every smooth of the estimation
-    runs to its iteration limit.  Its noise does not need the latency free: one unknown against thousands of
+    (bilinear in ``v`` and ``tau``), along which Gauss-Newton steps gain little when the readings are precise
+    (docs/noise.md, step 1).  The noise does not need the latency free: one unknown against thousands of
     readings changes the redundancies by a count of one, and the final smooth estimates it with the noise found.
     """
     names = set(parameters.names())
