@@ -492,6 +492,18 @@ class ArrowSystem:
             _point_marginals(self.point_diagonal, self.point_border, border_covariance, points)
         return chain, points, border_covariance
 
+    def border_cross_covariances(self, state_index, border_covariance) -> tuple[np.ndarray, np.ndarray]:
+        """After :meth:`marginals`: every epoch's covariance with the border over ``state_index`` (N, m, b) and
+        every point's (P, p, b), ``Sigma_kb = -X_k Sigma_bb`` with ``X = A^-1 B`` (the chain's and the points'
+        border columns solved by :meth:`marginals`, in place): the block inverse of ``[[A, B], [B^T, C]]``.
+        A prediction from a state and the border together needs it (the held-out readings of the validation):
+        a latency, for one, is strongly anti-correlated with the path it shifts."""
+        index = np.asarray(state_index, np.int64)
+        border_covariance = np.asarray(border_covariance, float)
+        chain = -np.einsum("kib,bc->kic", self.chain_border[:, index, :], border_covariance)
+        points = -np.einsum("kib,bc->kic", self.point_border, border_covariance)
+        return chain, points
+
 
 def joint_marginals(system: "ArrowSystem") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """At ``lambda = 0``: every epoch's whole covariance block (N, s, s), the lag-one blocks

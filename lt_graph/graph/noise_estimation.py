@@ -33,9 +33,6 @@ is their dof, one scale per decade of speed (:mod:`lt_graph.models.speed_densiti
 for the moving modes and one for the rest mode (innovation covariance matching, Mehra 1972:
 :func:`matched_density_scales`).
 
-After the first smooth every estimated latency is held at its estimate (:func:`latencies_held`); the final
-smooth estimates it with the noise found.
-
 The fixed point is the (restricted) maximum-likelihood estimate, EM's fixed point, reached in a few
 iterations because the deflated residuals are unbiased at any current value (EM's update converges at the
 rate of the leverages instead).  The Student-t is taken when it beats the Gaussian by a likelihood ratio
@@ -576,7 +573,6 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
         model = replace(model, motion_dof=float(motion_dof))
     values = first.solves[-1].values
     modes = list(first.model.interval_modes) if len(values.states) > 1 else None
-    scene = latencies_held(scene, first.parameters)
     params = SolverParams(max_iterations=base_options.max_iterations)
     layouts = None
     history: list[dict] = []
@@ -1041,26 +1037,6 @@ def predictive_statistics(log: Log, scene: Scene, options, model: NoiseModel, fo
                                      offset=np.concatenate([c[2] for c in chunks]),
                                      speed=np.where(log.kinematic[rows], np.linalg.norm(velocity, axis=1), np.nan)))
     return out
-
-
-def latencies_held(scene: Scene, parameters) -> Scene:
-    """``scene`` with every estimated latency held at its estimate in ``parameters`` (its ``latency_sigma_s``
-    None), for the smooths of the estimation after its first.
-
-    Why: a tracker's latency shifts its readings along the path, ``p(t + tau) ~ p(t) + v(t) tau``, and the path's
-    own time shift nearly undoes it; the latency is then held mostly by its prior, in a valley that is curved
-    (bilinear in ``v`` and ``tau``), along which Gauss-Newton steps gain little when the readings are precise
-    (docs/noise.md, step 1).  The noise does not need the latency free: one unknown against thousands of
-    readings changes the redundancies by a count of one, and the final smooth estimates it with the noise found.
-    """
-    names = set(parameters.names())
-    trackers = []
-    for tracker in scene.trackers:
-        name = f"{tracker.id}.latency_s"
-        if tracker.latency_sigma_s is not None and name in names:
-            tracker = replace(tracker, latency_s=float(parameters[name].value), latency_sigma_s=None)
-        trackers.append(tracker)
-    return replace(scene, trackers=tuple(trackers))
 
 
 def _say_of(options):

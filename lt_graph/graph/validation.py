@@ -25,15 +25,16 @@ fold's solution by the smoother's own measurement model (the batched engine's
 GTSAM factor of :func:`lt_graph.graph.build.reading_factor` for the trackers the batched engine does
 not evaluate), with the predicted covariance
 
-    S = J_x P_x J_x^T + J_b P_b J_b^T + R,
+    S = J_x P_x J_x^T + J_b P_b J_b^T + J_x P_xb J_b^T + J_b P_xb^T J_x^T + R,
 
 ``J_x`` the reading's Jacobian on the target (an epoch's position, velocity and acceleration, through
 the latency; or a point), ``P_x`` that target's marginal covariance (the full 9 x 9 kinematic block,
 :meth:`lt_graph.graph.arrow.ArrowSystem.marginals`), ``J_b``, ``P_b`` the same for the tracker unknowns
-the fold estimated (pose, latency, range offset), ``R`` the reading's noise.  On the batched engine the
-cross-covariance of the target and the tracker unknowns is neglected (the arrowhead elimination keeps
-the diagonal blocks only; it is small where many readings carry the unknowns); the GTSAM route takes
-the exact joint marginal of all the factor's keys.  The innovation is whitened by ``R`` and
+the fold estimated (pose, latency, range offset), ``P_xb`` their cross-covariance
+(:meth:`~lt_graph.graph.arrow.ArrowSystem.border_cross_covariances`), ``R`` the reading's noise.  The
+cross term matters: a latency shifts the readings along the path, the path's own time shift nearly
+undoes it, and the two are strongly anti-correlated; without it ``S`` is too large.  The GTSAM route
+takes the joint marginal of all the factor's keys.  The innovation is whitened by ``R`` and
 ``d2 = e^T S^-1 e`` computed in that frame (``S_w = I + W J P J^T W^T``).
 
 ``d2`` of a correct Gaussian model is chi-square with ``p`` degrees of freedom, ``p`` the reading's
@@ -525,6 +526,18 @@ def predict_held_out(result, held: Log, scene: Scene, noise_model=None, options=
     return prediction
 
 
+def _joint_prediction(j_target: np.ndarray, p_target: np.ndarray, j_border: np.ndarray, p_border: np.ndarray,
+                      cross: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) ``J P J^T`` of readings whose Jacobian is ``[j_target, j_border]`` (n, 3, t) and (n, 3, b), with
+    ``P = [[p_target, cross], [cross^T, p_border]]`` (p_target (n, t, t), cross (n, t, b), p_border (b, b))."""
+    out = np.einsum("nij,njk,nlk->nil", j_target, p_target, j_target)
+    if j_border.shape[2]:
+        out += np.einsum("nij,jk,nlk->nil", j_border, p_border, j_border)
+        mixed = np.einsum("nij,njk,nlk->nil", j_target, cross, j_border)
+        out += mixed + np.swapaxes(mixed, 1, 2)
+    return out
+
+
 def _mahalanobis(whitened: np.ndarray, s_whitened: np.ndarray, present: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(dof, d2, share)`` per row over its present components: ``e_w^T S_w^-1 e_w`` and the path's share of
@@ -570,6 +583,7 @@ def _predict_batched(result, held: Log, scene: Scene, values, covariances, noise
     try:
         system, _ = problem.linearize_factored(values, 0.0)
         chain, points, border = system.marginals(_STATE_BLOCK)
+        chain_cross, point_cross = system.border_cross_covariances(_STATE_BLOCK, border)
     except NotPositiveDefinite:
         return None
     finally:
@@ -594,25 +608,22 @@ def _predict_batched(result, held: Log, scene: Scene, values, covariances, noise
         w = np.broadcast_to(group.whiten, (len(group.rows), 3, 3))
         jt = evaluated["target_jacobian"]
         if group.is_state:
-            a_target = w @ jt[:, :, :9]
             p_target = chain[group.target]
+            cross = chain_cross[group.target]
         else:
             point_of = np.array([problem.point_index[int(j)] for j in held.point[group.rows]], np.int64)
-            a_target = w @ jt[:, :, :3]
             p_target = points[point_of]
-        s = np.einsum("nij,njk,nlk->nil", a_target, p_target, a_target)
+            cross = point_cross[point_of]
         cols = target._columns(group)
         used = np.flatnonzero(cols >= 0)
-        if len(used):
-            a_border = w @ evaluated["border_jacobian"][:, :, used]
-            p_border = border[np.ix_(cols[used], cols[used])]
-            s += np.einsum("nij,jk,nlk->nil", a_border, p_border, a_border)
+        jb = evaluated["border_jacobian"][:, :, used]
+        jt_used = jt[:, :, :9] if group.is_state else jt[:, :, :3]
+        # J P J^T over the target and the border together: their cross-covariance too (a latency and the path
+        # it shifts are strongly anti-correlated, and without it the prediction's covariance is too large)
+        predicted = _joint_prediction(jt_used, p_target, jb, border[np.ix_(cols[used], cols[used])],
+                                      cross[:, :, cols[used]])
+        s = w @ predicted @ np.swapaxes(w, 1, 2)
         if innovations is not None:
-            jt_used = jt[:, :, :9] if group.is_state else jt[:, :, :3]
-            predicted = np.einsum("nij,njk,nlk->nil", jt_used, p_target, jt_used)
-            if len(used):
-                jb = evaluated["border_jacobian"][:, :, used]
-                predicted += np.einsum("nij,jk,nlk->nil", jb, p_border, jb)
             raw_error.append(evaluated["error"]), raw_predicted.append(predicted), raw_present.append(group.present > 0)
         s += np.eye(3)[None]
         dof, d2, share = _mahalanobis(np.where(group.present > 0, evaluated["whitened"], 0.0), s,

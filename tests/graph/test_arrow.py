@@ -73,6 +73,14 @@ def test_solve_and_marginals_equal_dense_algebra(n, p, b):
         sl = slice(n * s + i * q, n * s + (i + 1) * q)
         assert np.allclose(point_cov[i], inverse[sl, sl], rtol=1e-9, atol=1e-12)
     assert np.allclose(border_cov, inverse[n * s + p * q:, n * s + p * q:], rtol=1e-9, atol=1e-12)
+    chain_cross, point_cross = system.border_cross_covariances(index, border_cov)
+    border = slice(n * s + p * q, None)
+    for k in range(n):
+        block = inverse[k * s:(k + 1) * s, border][index]
+        assert np.allclose(chain_cross[k], block, rtol=1e-9, atol=1e-12 * np.abs(inverse).max())
+    for i in range(p):
+        block = inverse[n * s + i * q:n * s + (i + 1) * q, border]
+        assert np.allclose(point_cross[i], block, rtol=1e-9, atol=1e-12 * np.abs(inverse).max())
 
 
 def test_an_indeterminate_chain_is_reported_not_solved():

@@ -186,23 +186,3 @@ def test_a_held_out_refit_that_puts_a_component_on_its_floor_is_named():
     assert _collapsed(before, {"T1": TrackerNoise((5e-7, 2e-6, 1e-7))}, {"T1": layout}, stats) == []
     already = {"T1": TrackerNoise((1e-8, 1e-6, 1e-6))}  # on the floor before: nothing the refit did
     assert _collapsed(already, {"T1": TrackerNoise((1e-8, 1e-6, 1e-6))}, {"T1": layout}, stats) == []
-
-
-def test_the_estimations_smooths_hold_the_latency_at_the_first_smooths_estimate():
-    # after its first smooth the estimation holds each estimated latency there (its curved valley with the path's
-    # time shift made every later smooth crawl); a tracker whose latency is no unknown keeps its scene values
-    from dataclasses import replace
-
-    from lt_graph.graph.noise_estimation import latencies_held
-    from lt_graph.sim import cube
-    from lt_graph.types import ParameterEstimate, ParameterSet, Scene
-
-    base = cube.scene()
-    other = replace(base.trackers[0], id="T2", latency_s=1e-3, latency_sigma_s=None)
-    scene = Scene((base.trackers[0], other), base.planes, base.motion)
-    parameters = ParameterSet((ParameterEstimate("T1.latency_s", 3.2e-6, 4e-6),
-                               ParameterEstimate("T2.latency_s", 9.0, 1.0)))
-    held = latencies_held(scene, parameters)
-    assert held.trackers[0].latency_s == 3.2e-6 and held.trackers[0].latency_sigma_s is None
-    assert held.trackers[1] == other
-    assert latencies_held(scene, ParameterSet(())).trackers == scene.trackers

@@ -196,3 +196,16 @@ def test_a_given_noise_model_is_the_one_predicted_with(cube_slice):
     np.testing.assert_allclose(given.d2, by_scene.d2, rtol=1e-6)
     heavy = validate(log, scene, folds=2, noise=NoiseModel(gaussian.trackers, dof=5.0))
     assert heavy.noise_dof == 5.0 and np.all(heavy.nis[heavy.d2 > 8] < heavy.d2[heavy.d2 > 8])
+
+
+def test_the_batched_prediction_takes_the_latencys_cross_covariance_with_the_path(cube_slice):
+    """On the move a latency shifts the readings along the path and is anti-correlated with it: the batched
+    engine's held-out S (the arrowhead marginals and their border cross-covariance) is the GTSAM route's
+    joint marginal of the factor's keys.  Without the cross term the d2 of this slice differ by up to 10 %."""
+    log, scene = cube_slice
+    assert scene.tracker("T1").latency_sigma_s is not None  # the latency is an unknown of every fold
+    log = log.select((log.time_s > 3.2) & (log.time_s < 3.8))
+    batched = validate(log, scene, folds=2, options=SmootherOptions(progress=False))
+    exact = validate(log, scene, folds=2, options=SmootherOptions(progress=False, engine="gtsam"))
+    np.testing.assert_array_equal(batched.row, exact.row)
+    np.testing.assert_allclose(batched.d2, exact.d2, rtol=1e-6)
