@@ -47,10 +47,11 @@ mixture's latent scales and the densities together), so that the densities are t
 A log's resolution is a floor of its noise: each column's quantisation step (:mod:`lt_graph.io.resolution`)
 bounds ``a_c`` below by ``step / sqrt(12)`` (uniform rounding), stated in the result.
 
-Limits, stated where they matter: the leverages leave out the cross-covariance between a reading's state
-and the instrument unknowns (small for a long log; for a static calibration the dense path below has it);
-trackers whose rows carry their own per-reading noise keep it; readings of Leica-corrected and gimbal-mirror
-trackers are not estimated.
+The leverages are over a reading's target and the tracker unknowns together, their cross-covariance included
+(a latency is strongly anti-correlated with the path it shifts).
+
+Limits, stated where they matter: trackers whose rows carry their own per-reading noise keep it; readings of
+Leica-corrected and gimbal-mirror trackers are not estimated.
 """
 
 from __future__ import annotations
@@ -141,9 +142,15 @@ class ReadingStatistics:
         return self._patterns
 
 
-def reading_statistics(problem, values, chain_cov, point_cov) -> list[ReadingStatistics]:
-    """Residuals and leverages of every batched reading group at ``values`` (groups of a tracker joined)."""
+def reading_statistics(problem, values, chain_cov, point_cov, border_cov=None, chain_cross=None,
+                       point_cross=None) -> list[ReadingStatistics]:
+    """Residuals and leverages of every batched reading group at ``values`` (groups of a tracker joined).
+
+    The leverage ``J P J^T`` is over the reading's target and the tracker unknowns together when ``border_cov``
+    (b, b) and the cross-covariances ``chain_cross`` (N, s, b) and ``point_cross`` (P, 3, b) are given
+    (:meth:`lt_graph.graph.arrow.ArrowSystem.border_cross_covariances`); else over the target alone."""
     from ..models.motion import MODELS
+    from .validation import joint_prediction_covariance
 
     velocity_index = MODELS["ct"].velocity_index
     by_tracker: dict[int, list] = {}
@@ -151,7 +158,14 @@ def reading_statistics(problem, values, chain_cov, point_cov) -> list[ReadingSta
         out = problem.evaluate(group, values)
         jac = out["target_jacobian"]
         cov = chain_cov[group.target] if group.is_state else point_cov[group.target]
-        leverage = np.einsum("nik,nkl,njl->nij", jac, cov, jac)
+        if border_cov is not None and np.size(border_cov):
+            cols = problem._columns(group)
+            used = np.flatnonzero(cols >= 0)
+            cross = (chain_cross if group.is_state else point_cross)[group.target][:, :, cols[used]]
+            leverage = joint_prediction_covariance(jac, cov, out["border_jacobian"][:, :, used],
+                                                   border_cov[np.ix_(cols[used], cols[used])], cross)
+        else:
+            leverage = np.einsum("nik,nkl,njl->nij", jac, cov, jac)
         velocity = values.states[group.target][:, velocity_index] if group.is_state else np.zeros((len(group.rows), 3))
         by_tracker.setdefault(group.tracker_index, []).append((group, out["error"], leverage, velocity))
     stats = []
@@ -599,8 +613,9 @@ def estimate_noise(log: Log, scene: Scene, options=None, *, proportional="auto",
         problem = noise_problem(log, scene, current, model, values, modes, points=_points(values, first),
                                 for_marginals=True, interval_scales=scales)
         system, _ = problem.linearize_factored(values, 0.0)
-        chain_cov, lag_cov, point_cov, _ = joint_marginals(system)
-        stats = reading_statistics(problem, values, chain_cov, point_cov)
+        chain_cov, lag_cov, point_cov, border_cov = joint_marginals(system)
+        chain_cross, point_cross = system.border_cross_covariances(np.arange(chain_cov.shape[-1]), border_cov)
+        stats = reading_statistics(problem, values, chain_cov, point_cov, border_cov, chain_cross, point_cross)
         if layouts is None:
             layouts = _layouts(log, scene, stats, proportional, timing and bool(log.kinematic.any()), floors)
         trackers = dict(model.trackers)

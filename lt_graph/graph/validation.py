@@ -526,7 +526,7 @@ def predict_held_out(result, held: Log, scene: Scene, noise_model=None, options=
     return prediction
 
 
-def _joint_prediction(j_target: np.ndarray, p_target: np.ndarray, j_border: np.ndarray, p_border: np.ndarray,
+def joint_prediction_covariance(j_target: np.ndarray, p_target: np.ndarray, j_border: np.ndarray, p_border: np.ndarray,
                       cross: np.ndarray) -> np.ndarray:
     """(n, 3, 3) ``J P J^T`` of readings whose Jacobian is ``[j_target, j_border]`` (n, 3, t) and (n, 3, b), with
     ``P = [[p_target, cross], [cross^T, p_border]]`` (p_target (n, t, t), cross (n, t, b), p_border (b, b))."""
@@ -620,7 +620,7 @@ def _predict_batched(result, held: Log, scene: Scene, values, covariances, noise
         jt_used = jt[:, :, :9] if group.is_state else jt[:, :, :3]
         # J P J^T over the target and the border together: their cross-covariance too (a latency and the path
         # it shifts are strongly anti-correlated, and without it the prediction's covariance is too large)
-        predicted = _joint_prediction(jt_used, p_target, jb, border[np.ix_(cols[used], cols[used])],
+        predicted = joint_prediction_covariance(jt_used, p_target, jb, border[np.ix_(cols[used], cols[used])],
                                       cross[:, :, cols[used]])
         s = w @ predicted @ np.swapaxes(w, 1, 2)
         if innovations is not None:

@@ -186,3 +186,51 @@ def test_a_held_out_refit_that_puts_a_component_on_its_floor_is_named():
     assert _collapsed(before, {"T1": TrackerNoise((5e-7, 2e-6, 1e-7))}, {"T1": layout}, stats) == []
     already = {"T1": TrackerNoise((1e-8, 1e-6, 1e-6))}  # on the floor before: nothing the refit did
     assert _collapsed(already, {"T1": TrackerNoise((1e-8, 1e-6, 1e-6))}, {"T1": layout}, stats) == []
+
+
+def test_a_readings_leverage_is_over_its_state_and_the_latency_together():
+    # J P J^T of the in-sample redundancies against the dense inverse of the whole information matrix, on a
+    # moving stretch of the cube whose latency is an unknown (strongly anti-correlated with the path)
+    from lt_graph.graph.arrow import joint_marginals
+    from lt_graph.graph.noise_estimation import reading_statistics
+    from lt_graph.graph.smoother import smooth
+
+    log, scene = lt.read("datasets/cube/log.csv", "datasets/cube/scene.toml")
+    log = log.select((log.time_s > 3.2) & (log.time_s < 3.35))
+    model = NoiseModel({"T1": TrackerNoise(tuple(scene.trackers[0].measurement_sigmas))})
+    result = smooth(log, scene, SmootherOptions(progress=False, noise=model, marginals=False))
+    problem, values = result.model._problem, result.solves[-1].values
+    raw, _ = problem.linearize(values)
+    n, s = raw.chain_diagonal.shape[:2]
+    b = raw.border.shape[0]
+    assert b == 1 and len(raw.point_diagonal) == 0  # the latency alone
+    h = np.zeros((n * s + b, n * s + b))
+    for k in range(n):
+        h[k * s:(k + 1) * s, k * s:(k + 1) * s] = raw.chain_diagonal[k]
+        h[k * s:(k + 1) * s, n * s:] = raw.chain_border[k]
+        h[n * s:, k * s:(k + 1) * s] = raw.chain_border[k].T
+        if k + 1 < n:
+            h[k * s:(k + 1) * s, (k + 1) * s:(k + 2) * s] = raw.chain_next[k]
+            h[(k + 1) * s:(k + 2) * s, k * s:(k + 1) * s] = raw.chain_next[k].T
+    h[n * s:, n * s:] = raw.border
+    inverse = np.linalg.inv(h)
+
+    system, _ = problem.linearize_factored(values, 0.0)
+    chain, _, points, border = joint_marginals(system)
+    chain_cross, point_cross = system.border_cross_covariances(np.arange(s), border)
+    stats = reading_statistics(problem, values, chain, points, border, chain_cross, point_cross)[0]
+    group = problem.groups[0]
+    out = problem.evaluate(group, values)
+    column = problem._columns(group)[6]  # the latency's
+    for i in (0, len(group.rows) // 2, len(group.rows) - 1):
+        k = group.target[i]
+        jac = np.zeros((3, n * s + b))
+        jac[:, k * s:(k + 1) * s] = out["target_jacobian"][i]
+        jac[:, n * s + column] = out["border_jacobian"][i][:, 6]
+        expected = jac @ inverse @ jac.T
+        row = int(np.flatnonzero(np.concatenate([g.rows for g in problem.groups]) == group.rows[i])[0])
+        # the dense inverse of this ill-conditioned H keeps about six digits of its largest entries
+        np.testing.assert_allclose(stats.leverage[row], expected, rtol=0, atol=1e-5 * np.abs(expected).max())
+    # and without the latency's terms the leverage is another (the test tells the two apart)
+    alone = reading_statistics(problem, values, chain, points)[0]
+    assert np.max(np.abs(alone.leverage - stats.leverage)) > 1e-3 * np.max(np.abs(stats.leverage))
