@@ -526,8 +526,8 @@ def predict_held_out(result, held: Log, scene: Scene, noise_model=None, options=
     return prediction
 
 
-def joint_prediction_covariance(j_target: np.ndarray, p_target: np.ndarray, j_border: np.ndarray, p_border: np.ndarray,
-                      cross: np.ndarray) -> np.ndarray:
+def joint_prediction_covariance(j_target: np.ndarray, p_target: np.ndarray, j_border: np.ndarray,
+                                p_border: np.ndarray, cross: np.ndarray) -> np.ndarray:
     """(n, 3, 3) ``J P J^T`` of readings whose Jacobian is ``[j_target, j_border]`` (n, 3, t) and (n, 3, b), with
     ``P = [[p_target, cross], [cross^T, p_border]]`` (p_target (n, t, t), cross (n, t, b), p_border (b, b))."""
     out = np.einsum("nij,njk,nlk->nil", j_target, p_target, j_target)
@@ -621,7 +621,7 @@ def _predict_batched(result, held: Log, scene: Scene, values, covariances, noise
         # J P J^T over the target and the border together: their cross-covariance too (a latency and the path
         # it shifts are strongly anti-correlated, and without it the prediction's covariance is too large)
         predicted = joint_prediction_covariance(jt_used, p_target, jb, border[np.ix_(cols[used], cols[used])],
-                                      cross[:, :, cols[used]])
+                                                cross[:, :, cols[used]])
         s = w @ predicted @ np.swapaxes(w, 1, 2)
         if innovations is not None:
             raw_error.append(evaluated["error"]), raw_predicted.append(predicted), raw_present.append(group.present > 0)
