@@ -42,6 +42,7 @@ from ..io.truth import Truth
 from ..models.readings import TrackerPose
 from . import Simulation
 from .noise import ReadingNoiseTruth, known_trackers, noise_parameters, truth_for
+from .process_noise import WhiteJerkMotion, motion_parameters, moving
 from .readings import noisy_spherical_readings
 from .trajectory import Arc, Dwell, Line, Move, SpeedProfile, Trajectory
 
@@ -131,14 +132,17 @@ def laps_for(readings: int, rate_hz: float) -> int:
 
 def simulate(seed: int = 0, duration_scale: float = 1.0, laps: int = 1, rate_scale: float = 1.0, *,
              noise: ReadingNoiseTruth | Mapping[str, ReadingNoiseTruth] | None = None,
-             readings: int | None = None) -> Simulation:
+             readings: int | None = None, motion: WhiteJerkMotion | None = None) -> Simulation:
     """Simulate the cube run with noise and latency drawn from ``seed`` (``laps`` times round, for long logs;
     ``rate_scale``: the tracker's rate as a share of ``RATE_HZ``, for Monte Carlo campaigns over the whole path).
 
     ``noise``: the readings' true noise (:class:`lt_graph.sim.noise.ReadingNoiseTruth`, or a mapping
     ``{"T1": ...}``); the scene still states the nominal sigmas, the truth parameters carry the true ones.
     ``readings``: exactly that many readings, the path repeated as often as needed (instead of ``laps`` and
-    ``duration_scale``; 100,000 readings at 1 kHz: four laps, 0.1 s to simulate)."""
+    ``duration_scale``; 100,000 readings at 1 kHz: four laps, 0.1 s to simulate).  ``motion``: a random motion of
+    the target on top of the commanded path (:class:`lt_graph.sim.process_noise.WhiteJerkMotion`, drawn from its
+    own stream of ``seed``: the readings' draws stay those of ``motion=None``); its density goes to the truth
+    parameters as ``motion.white_jerk_psd``."""
     known_trackers(noise, ("T1",))
     rng = np.random.default_rng(seed)
     rate_hz = scaled_rate(RATE_HZ, rate_scale)
@@ -150,6 +154,7 @@ def simulate(seed: int = 0, duration_scale: float = 1.0, laps: int = 1, rate_sca
     count = int(np.floor(trajectory.duration * duration_scale * rate_hz)) + 1 if readings is None else int(readings)
     stamps = np.arange(count) / rate_hz
     latency = float(rng.normal(0.0, LATENCY_SIGMA_S))
+    trajectory = moving(trajectory, motion, seed, stamps)
     the_scene = scene()
     tracker = the_scene.trackers[0]  # the reference: its frame is the world frame
     range_m, azimuth, zenith = noisy_spherical_readings(trajectory, stamps, latency, TrackerPose.of(tracker),
@@ -157,11 +162,15 @@ def simulate(seed: int = 0, duration_scale: float = 1.0, laps: int = 1, rate_sca
     log = Log(stamps, np.zeros(count, np.int32), ("T1",), range_m=range_m, azimuth_rad=azimuth, zenith_rad=zenith)
     truth_position, truth_velocity, _, truth_mode = trajectory.sample(stamps)
     truth = Truth(stamps, truth_position, truth_velocity, truth_mode)
-    parameters = ParameterSet((ParameterEstimate("T1.latency_s", latency),) + noise_parameters(noise, (tracker,)))
+    parameters = ParameterSet((ParameterEstimate("T1.latency_s", latency),) + noise_parameters(noise, (tracker,))
+                              + motion_parameters(motion))
     notes = (
         f"cube edge {EDGE_M} m at {CUBE_ORIGIN_M.tolist()} m, {SPEED_M_S} m/s, {ACCELERATION_M_S2} m/s^2, "
         f"{rate_hz:g} Hz, noise range {SIGMA_RANGE_M} m, angles {SIGMA_ANGLE_RAD} rad",
     )
     if noise is not None:
         notes += ("the scene states the nominal noise; the true reading noise is in truth_parameters.json",)
+    if motion is not None:
+        notes += (f"the target moves off the commanded path by white jerk of {motion.psd_m2_s5:g} m^2/s^5 per axis, "
+                  f"held by a {motion.corner_hz:g} Hz corner",)
     return Simulation("cube", seed, log, the_scene, truth, parameters, notes, noise=noise)

@@ -234,3 +234,25 @@ def test_a_readings_leverage_is_over_its_state_and_the_latency_together():
     # and without the latency's terms the leverage is another (the test tells the two apart)
     alone = reading_statistics(problem, values, chain, points)[0]
     assert np.max(np.abs(alone.leverage - stats.leverage)) > 1e-3 * np.max(np.abs(stats.leverage))
+
+
+def test_the_motion_density_estimated_from_a_target_with_white_jerk_is_the_truth():
+    """A target at rest that moves by white jerk of 1e-3 m^2/s^5 (lt_graph.sim.process_noise, the CA model's own
+    process noise), read at 1 kHz for 2.8 s, smoothed with CA from a guess ten times too large: Förstner's
+    update lands within 4 of its own sigmas of the truth.  Gaussian motion: the Student-t's shape is fitted on
+    redundancy-deflated distances, which a dense log's prior-fixed process rows make look heavy-tailed
+    (docs/noise.md, A Student-t process noise)."""
+    import dataclasses
+
+    from lt_graph.graph.noise_estimation import estimate_noise
+    from lt_graph.sim import cube
+    from lt_graph.sim.process_noise import WhiteJerkMotion
+
+    sim = cube.simulate(2, duration_scale=0.08, motion=WhiteJerkMotion(1e-3, corner_hz=0.0))
+    assert set(sim.truth.mode) == {"cv"}  # the commanded path stands still: all motion is the white jerk
+    motion = dataclasses.replace(sim.scene.motion, models=("ca",), psd={"ca": 1e-2}, transition=((1.0,),))
+    estimate = estimate_noise(sim.log, dataclasses.replace(sim.scene, motion=motion),
+                              SmootherOptions(progress=False), motion_dof=None)
+    psd = next(p for p in estimate.parameters if p.name == "motion.psd.ca")
+    assert 0 < psd.sigma < 0.25 * psd.value
+    assert abs(psd.value - 1e-3) < 4 * psd.sigma, (psd.value, psd.sigma)
