@@ -54,7 +54,7 @@ def batch_means_band(nees: np.ndarray, batches: int = 20, d: int = 3) -> tuple[f
 
 def levels(readings: int, seeds=(11, 12, 13)) -> list[list]:
     import lt_graph as lt
-    from lt_graph.graph.smoother import SmootherOptions, consistency
+    from lt_graph.graph.smoother import SmootherOptions, conditional_consistency, consistency
     from lt_graph.sim.noise import ReadingNoiseTruth
 
     rows = []
@@ -62,7 +62,8 @@ def levels(readings: int, seeds=(11, 12, 13)) -> list[list]:
         truth = ReadingNoiseTruth.drawn(np.random.default_rng(seed), low=0.3, high=3.0)
         sim = _simulate(readings, seed, truth)
         start = time.perf_counter()
-        result = lt.smooth(sim.log, sim.scene, noise="estimate", options=SmootherOptions(progress=False))
+        result = lt.smooth(sim.log, sim.scene, noise="estimate",
+                           options=SmootherOptions(progress=False, position_border_covariance=True))
         seconds = time.perf_counter() - start
         true = _truth_sigmas(sim)
         errors = []
@@ -70,14 +71,41 @@ def levels(readings: int, seeds=(11, 12, 13)) -> list[list]:
             est = result.parameters[name]
             errors.append((name.split(".sigma_")[1], 100 * (est.value / true[name] - 1),
                            (est.value - true[name]) / est.sigma))
-        nees = consistency(result.path, sim.truth.position_at(result.path.time_s))
-        low, high = anees_band(len(nees), correlation_epochs=50.0)
-        b_low, b_high, correlation = batch_means_band(nees)
+        truth_position = sim.truth.position_at(result.path.time_s)
+        nees = consistency(result.path, truth_position)
+        details = result.details
+        values = {p.name: p.value for p in sim.truth_parameters.parameters}
+        unknown_error = np.array([result.parameters[n].value - values[n] for n in details.covariance_names])
+        given = conditional_consistency(result.path, truth_position, details.position_named_covariance,
+                                        details.covariance, unknown_error)
+        z = unknown_error / np.sqrt(np.diag(details.covariance))
+        b_low, b_high, _ = batch_means_band(nees)
+        c_low, c_high, correlation = batch_means_band(given)
+        share = unknowns_share(result.path.covariance_m2, details.position_named_covariance, details.covariance)
+        m_low, m_high = marginal_band(share, (c_high - c_low) / 2.0, len(unknown_error))
         scales = ", ".join(f"{s:.2f}" for s in truth.scale)
         rows.append([seed, scales] + [f"{e:+.2f} % ({z:+.1f} s)" for _, e, z in errors]
-                    + [f"{nees.mean():.3f}", f"[{low:.2f}, {high:.2f}]",
-                       f"[{b_low:.2f}, {b_high:.2f}] ({correlation:.0f} epochs)", f"{seconds:.0f}"])
+                    + [f"{given.mean():.3f}", f"[{c_low:.2f}, {c_high:.2f}] ({correlation:.0f} epochs)",
+                       ", ".join(f"{v:+.2f}" for v in z), f"{nees.mean():.3f}", f"{100 * share:.1f} %",
+                       f"[{m_low:.2f}, {m_high:.2f}]", f"[{b_low:.2f}, {b_high:.2f}]", f"{seconds:.0f}"])
     return rows
+
+
+def unknowns_share(covariance: np.ndarray, position_named: np.ndarray, named_covariance: np.ndarray) -> float:
+    """The mean share ``tr(P_k^-1 C_k S^+ C_k^T) / 3`` of the stated position covariance that the run's unknowns
+    (its latency) carry: the part of every epoch's error that is one draw per run."""
+    part = np.einsum("nim,mk,njk->nij", position_named, np.linalg.pinv(named_covariance), position_named)
+    return float(np.mean(np.einsum("nij,nji->n", np.linalg.inv(covariance), part)) / 3.0)
+
+
+def marginal_band(share: float, half_width: float, unknowns: int, d: int = 3) -> tuple[float, float]:
+    """The 95 % band of one run's marginal mean NEES: ``d (1 - s) + d s chi2(m) / m`` (the unknowns' one draw,
+    ``m`` of them, share ``s``, in the chi-square's 2.5 % and 97.5 % points) widened by the conditional part's
+    batch-means half width.  An approximation: the unknowns' share differs from epoch to epoch."""
+    if unknowns == 0:
+        return d - half_width, d + half_width
+    low, high = (float(stats.chi2.ppf(q, unknowns) / unknowns) for q in (0.025, 0.975))
+    return d * (1 - share + share * low) - half_width, d * (1 - share + share * high) + half_width
 
 
 def held_out(readings: int) -> list[list]:
@@ -117,13 +145,17 @@ def cost(readings: int) -> list[list]:
 
 def run(quick: bool = False) -> None:
     readings = 20_000 if quick else 100_000
-    print_table(["seed", "true scale (r, az, zen)", "range", "azimuth", "zenith", "ANEES", "95 % band (50 epochs)",
-                 "95 % band (batch means)", "s"],
+    print_table(["seed", "true scale (r, az, zen)", "range", "azimuth", "zenith", "ANEES given the latency",
+                 "95 % band (batch means)", "latency error / sigma", "ANEES", "latency's share", "95 % band",
+                 "batch-means band alone", "s"],
                 levels(readings, seeds=(11,) if quick else (11, 12, 13)))
     note(f"Noise 0.3x-3x of the scene's, {readings} readings of the cube at 1 kHz: estimated sigma against the "
-         "truth (in % and in units of its own sigma), the path's ANEES with the estimated noise (band: "
-         "chi-square over the epochs, 50 epochs per independent term, an assumption; and from the run's own scatter, 20 "
-         "batch means, with the correlation it implies). Target: within 5 %, ANEES in the band.")
+         "truth (in % and in units of its own sigma), the path's ANEES with the estimated noise. The latency is "
+         "one draw per run that shifts every moving epoch along its track: the run's mean NEES is tested given "
+         "its latency error (conditional_consistency; band from the run's own scatter, 20 batch means) and the "
+         "latency error on its own (normal); the marginal ANEES's band adds the latency's one chi-square(1) "
+         "draw at its share of the stated covariance. The batch-means band alone leaves that draw out. Target: "
+         "within 5 %, ANEES in the band.")
     print_table(["noise", "model", "n", "NIS mean", "NIS p95", "chi2 p95", "per band", "verdict", "s"],
                 held_out(readings // 2))
     note("Held-out NIS (5 folds) with the scene's noise and with the noise estimated. Target with the "

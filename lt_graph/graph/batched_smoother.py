@@ -29,7 +29,7 @@ from .build import ModelGraph, build
 from .determinacy import apply_observability
 from .marginals import Marginals, StructuredMarginals
 from .batched_observability import observability_batched
-from .naming import named_covariance, named_parameters
+from .naming import named_covariance, named_parameters, named_transform
 from .solver import SolverParams
 
 __all__ = ["smooth_batched", "DeferredModelGraph"]
@@ -156,7 +156,7 @@ def smooth_batched(log: Log, scene: Scene, options):
                                 for_marginals=True, interval_scales=problem.interval_scales)
     if options.marginals:
         _say(options, "marginal covariances")
-        marginals = structured_marginals(problem, values)
+        marginals = structured_marginals(problem, values, options.position_border_covariance)
         if marginals is None:  # a pivot of the Cholesky failed: GTSAM's marginals (with their QR fallback)
             _say(options, "marginals: the elimination met a non-positive pivot; GTSAM's marginals instead")
             marginals = Marginals(model.graph, full_values())
@@ -184,9 +184,13 @@ def smooth_batched(log: Log, scene: Scene, options):
             else np.full((n_epochs, 3, 3), np.nan)
         path = path_of(problem.epoch_times, values.states, covariance_path, problem.interval_modes, scene)
     parameters, warnings = apply_observability(parameters, observability, scene)
+    position_named = None
+    if options.position_border_covariance and isinstance(marginals, StructuredMarginals) and n_epochs:
+        _, keys, _, transform = named_transform(model, values.border)
+        position_named = marginals.position_cross(keys) @ transform.T if keys else np.zeros((n_epochs, 3, 0))
     seconds["marginals"] += time.perf_counter() - start
     return SmootherResult(path, parameters, model, full_values, filtered, whitened, names, covariance, solves,
-                          seconds, observability, warnings)
+                          seconds, observability, warnings, position_named)
 
 
 def _timing(noise) -> bool:
@@ -368,13 +372,17 @@ def _smooth_segmented(log, scene, options, seconds, motion, filtered, states, mo
                           covariance, solves, seconds, observability, warnings)
 
 
-def structured_marginals(problem: BatchProblem, values: BatchValues) -> StructuredMarginals | None:
-    """The marginals by the arrowhead elimination at ``values``; None when a pivot is not positive."""
+def structured_marginals(problem: BatchProblem, values: BatchValues, position_border: bool = False
+                         ) -> StructuredMarginals | None:
+    """The marginals by the arrowhead elimination at ``values``; None when a pivot is not positive.
+    ``position_border``: also every epoch's position covariance with the unknowns
+    (:meth:`~lt_graph.graph.arrow.ArrowSystem.border_cross_covariances`)."""
     try:
         system, _ = problem.linearize_factored(values, 0.0)
         chain, points, border = system.marginals(np.asarray([0, 3, 6]))
     except NotPositiveDefinite:
         return None
+    cross = system.border_cross_covariances(np.asarray([0, 3, 6]), border)[0] if position_border else None
     point_keys = [problem.point_keys[j] for j in sorted(problem.point_index, key=problem.point_index.get)]
     return StructuredMarginals(problem.epoch_keys, chain, point_keys, points, problem.border_keys,
-                               problem.border_dims, border)
+                               problem.border_dims, border, cross)

@@ -156,12 +156,13 @@ class StructuredMarginals:
     Holds what the smoother reports: every epoch's position covariance (N, 3, 3), every point's
     covariance, and the border unknowns' joint covariance; :meth:`joint` answers for border keys
     (and points, whose cross-covariances with the border are not kept: a joint over points and
-    unknowns is refused rather than given wrong).
+    unknowns is refused rather than given wrong).  ``position_border`` (N, 3, b), when given: every epoch's
+    position covariance with the border, for :meth:`position_cross`.
     """
 
     def __init__(self, epoch_keys: Sequence[int], epoch_positions: np.ndarray, point_keys: Sequence[int],
                  point_covariances: np.ndarray, border_keys: Sequence[int], border_dims: Sequence[int],
-                 border_covariance: np.ndarray):
+                 border_covariance: np.ndarray, position_border: np.ndarray | None = None):
         self._epoch_keys = np.asarray(epoch_keys, dtype=np.uint64)  # sorted: K.state(k) in k order (no dict)
         self._source_keys = epoch_keys
         self._positions = epoch_positions
@@ -170,6 +171,17 @@ class StructuredMarginals:
         offsets = np.concatenate([[0], np.cumsum(np.asarray(border_dims, int))]).astype(int)
         self._border = {int(k): slice(int(offsets[i]), int(offsets[i + 1])) for i, k in enumerate(border_keys)}
         self._border_covariance = border_covariance
+        self._position_border = position_border
+
+    def position_cross(self, keys: Sequence[int]) -> np.ndarray:
+        """Every epoch's position covariance with the border unknowns ``keys`` (N, 3, their stacked tangent
+        dimensions), in the order of ``keys``; kept only when the marginals were asked for it."""
+        if self._position_border is None:
+            raise KeyError("the positions' covariances with the unknowns were not kept "
+                           "(SmootherOptions.position_border_covariance)")
+        index = np.concatenate([np.arange(self._border[int(k)].start, self._border[int(k)].stop) for k in keys]) \
+            if len(keys) else np.zeros(0, int)
+        return self._position_border[:, :, index]
 
     @property
     def gtsam(self) -> None:

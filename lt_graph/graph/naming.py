@@ -11,7 +11,7 @@ distance]``) is carried to the named quantities by the Jacobian of the map:
 * plane normal ``n + B delta`` (``B`` the Unit3 basis), offset ``-d``.
 
 :func:`named_covariance` gives the joint covariance of every named component (for the
-correlation heat map); :func:`named_parameters` the ``parameters.json`` entries.
+correlation heat map), through :func:`named_transform`; :func:`named_parameters` the ``parameters.json`` entries.
 """
 
 from __future__ import annotations
@@ -94,22 +94,33 @@ def _blocks_of(unknown: Unknown, values: gtsam.Values) -> list[NamedBlock]:
     raise ValueError(f"unknown kind {unknown.kind!r}")
 
 
-def named_covariance(model: ModelGraph, values: gtsam.Values, marginals: Marginals) -> tuple[list[str], np.ndarray]:
-    """Component names (``T2.position_m[0]``, ``T2.latency_s``, ...) and their joint covariance."""
+def named_transform(model: ModelGraph, values: gtsam.Values) -> tuple[list[str], list[int], list[int], np.ndarray]:
+    """``(names, keys, dims, T)``: the component names (``T2.position_m[0]``, ``T2.latency_s``, ...), the variables
+    they come from in order with their tangent dimensions, and the Jacobian ``T`` (names x the keys' stacked
+    tangent spaces) that carries a tangent covariance to the names'."""
     named = blocks(model, values)
     keys = list(dict.fromkeys(b.key for b in named))
+    dims = [next(b.jacobian.shape[1] for b in named if b.key == k) for k in keys]
+    offsets = dict(zip(keys, np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(int))) if keys else {}
+    rows, names = [], []
+    for b in named:
+        full = np.zeros((b.jacobian.shape[0], int(sum(dims))))
+        start = offsets[b.key]
+        full[:, start:start + b.jacobian.shape[1]] = b.jacobian
+        rows.append(full)
+        names += [b.name] if b.scalar else [f"{b.name}[{i}]" for i in range(b.jacobian.shape[0])]
+    return names, keys, dims, (np.vstack(rows) if rows else np.zeros((0, 0)))
+
+
+def named_covariance(model: ModelGraph, values: gtsam.Values, marginals: Marginals) -> tuple[list[str], np.ndarray]:
+    """Component names (``T2.position_m[0]``, ``T2.latency_s``, ...) and their joint covariance."""
+    names, keys, _, transform = named_transform(model, values)
     if not keys:
         return [], np.zeros((0, 0))
     joint = marginals.joint(keys)
-    rows = []
-    names = []
-    for b in named:
-        full = np.zeros((b.jacobian.shape[0], joint.matrix.shape[0]))
-        full[:, joint.slices[b.key]] = b.jacobian
-        rows.append(full)
-        names += [b.name] if b.scalar else [f"{b.name}[{i}]" for i in range(b.jacobian.shape[0])]
-    transform = np.vstack(rows)
-    return names, transform @ joint.matrix @ transform.T
+    index = np.concatenate([np.arange(joint.slices[k].start, joint.slices[k].stop) for k in keys])
+    tangent = joint.matrix[np.ix_(index, index)]
+    return names, transform @ tangent @ transform.T
 
 
 def named_parameters(model: ModelGraph, values: gtsam.Values, marginals: Marginals | None,

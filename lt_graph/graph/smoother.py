@@ -116,6 +116,9 @@ class SmootherOptions:
     noise: object = None
     manoeuvre_margin_s: float = 0.02  # CV intervals this close to a CA / CT stretch take its mode (docstring)
     marginals: bool = True
+    # keep every epoch's position covariance with the named unknowns (SmootherResult.position_named_covariance;
+    # the batched engine, unsegmented): (n_epochs, 3, unknowns) floats
+    position_border_covariance: bool = False
     progress: bool = True
     # "batched": the graph evaluated in batches and solved by its arrow structure (lt_graph.graph.batched, .arrow),
     # for logs whose trackers are all spherical or Cartesian; "gtsam": the GTSAM factor graph itself (every model)
@@ -140,6 +143,9 @@ class SmootherResult:
     seconds: dict = field(default_factory=dict)
     observability: Observability | None = None  # of the unknowns at the solution (None without unknowns)
     warnings: list[str] = field(default_factory=list)  # what the data do not determine
+    # with SmootherOptions.position_border_covariance: every epoch's position covariance with the named unknowns
+    # (n_epochs, 3, len(covariance_names)), for conditional_consistency or a user's own error propagation
+    position_named_covariance: np.ndarray | None = None
 
     @property
     def values(self) -> gtsam.Values:
@@ -605,6 +611,24 @@ def consistency(path: PathEstimate, truth_position: np.ndarray) -> np.ndarray:
     return np.einsum("ni,nij,nj->n", error, np.linalg.inv(path.covariance_m2), error)
 
 
+def conditional_consistency(path: PathEstimate, truth_position: np.ndarray, position_named: np.ndarray,
+                            named_covariance: np.ndarray, named_error: np.ndarray) -> np.ndarray:
+    """Per-epoch NEES of the path given the errors of the unknowns (n,): what a single run's mean NEES is tested on.
+
+    The path's error ``e_k`` and the unknowns' error ``d`` (estimate minus truth, in the units of
+    ``covariance_names``) are jointly Gaussian with ``Cov(e_k, d) = C_k`` (``position_named``, n x 3 x m) and
+    ``Cov(d) = S`` (``named_covariance``).  Conditioned on ``d``, ``e_k - C_k S^+ d`` has the covariance
+    ``P_k - C_k S^+ C_k^T`` (the Schur complement), and its NEES is chi-square(3) whatever ``d`` is.  A latency
+    that the data leave at its prior shifts the whole path along its track by one draw per run: the marginal NEES
+    of every moving epoch then carries the same ``(d / sigma)^2``, a run-constant term that does not average
+    out over the epochs of one run (a Monte Carlo campaign averages it over runs).  ``S^+``: the pseudo-inverse
+    (a plane's three normal components have a rank-2 covariance)."""
+    gain = position_named @ np.linalg.pinv(named_covariance)  # (n, 3, m)
+    error = path.position_m - truth_position - gain @ np.asarray(named_error, float)
+    covariance = path.covariance_m2 - np.einsum("nim,njm->nij", gain, position_named)
+    return np.einsum("ni,nij,nj->n", error, np.linalg.inv(covariance), error)
+
+
 __all__ = ["SmootherOptions", "SmootherResult", "smooth", "STRATEGIES", "viterbi_modes", "mode_costs",
            "motion_settings", "widen_manoeuvres", "ENGINES", "batch_supported",
-           "initial_states", "imm_modes", "consistency"]
+           "initial_states", "imm_modes", "consistency", "conditional_consistency"]
