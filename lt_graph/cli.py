@@ -34,6 +34,15 @@ def _simulate(args) -> None:
         from .sim.cube import cube_trajectory
 
         options["duration_scale"] = min(1.0, args.duration / cube_trajectory().duration)
+    if args.white_jerk is not None:
+        if args.scenario not in ("cube", "twotrackers"):
+            raise InputError("--white-jerk", "applies to the kinematic scenarios (cube, twotrackers)")
+        from .sim.process_noise import WhiteJerkMotion
+
+        corner = 2.0 if args.white_jerk_corner is None else args.white_jerk_corner
+        options["motion"] = WhiteJerkMotion(args.white_jerk, corner_hz=corner)
+    elif args.white_jerk_corner is not None:
+        raise InputError("--white-jerk-corner", "needs --white-jerk")
     if args.points_per_plane is not None:
         if args.scenario not in ("multibeam", "multilateration"):
             raise InputError("--points-per-plane", "applies to the multibeam and multilateration scenarios only")
@@ -330,6 +339,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _nonnegative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
+    return value
+
+
 def _rate(text: str) -> float | str:
     if text.strip().lower() == "auto":
         return "auto"
@@ -376,6 +395,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="multibeam: points per plane (default 30); multilateration (default 8)")
     _multilateration_arguments(p)
     p.add_argument("--duration", type=_positive_float, help="cube, twotrackers: seconds of the path (default: all of it)")
+    p.add_argument("--white-jerk", type=_positive_float, metavar="PSD",
+                   help="cube, twotrackers: the target also moves by white jerk of this density [m^2/s^5] per axis, "
+                   "the smoother's own CA/CT process noise (truth_parameters.json: motion.white_jerk_psd)")
+    p.add_argument("--white-jerk-corner", type=_nonnegative_float, metavar="HZ",
+                   help="below this frequency a restoring term holds the white jerk near the path (default 2; "
+                   "0: none, the position wanders as PSD T^5 / 20)")
     p.add_argument("--beam-breaks", type=_positive_int, metavar="N",
                    help="interrupt the beam N times for 0.05 to 2 s (log-uniform) while the target moves on; "
                    "the gaps go to faults.csv")

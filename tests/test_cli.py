@@ -191,6 +191,25 @@ def test_simulate_duration_shortens_kinematic_scenarios(tmp_path, capsys):
     assert code == 2 and "applies to the kinematic scenarios" in err
 
 
+def test_simulate_white_jerk_moves_the_truth_and_names_its_density(tmp_path, capsys):
+    args = ["simulate", "twotrackers", "--seed", "3", "--duration", "1.5"]
+    assert run(args + ["--out", tmp_path / "plain"], capsys)[0] == 0
+    assert run(args + ["--out", tmp_path / "moving", "--white-jerk", "10", "--white-jerk-corner", "5"], capsys)[0] == 0
+    from lt_graph.io.parameters import read_parameters
+    from lt_graph.io.truth import read_truth
+
+    plain, moving = (read_truth(tmp_path / k / "truth.csv") for k in ("plain", "moving"))
+    offset = moving.position_m - plain.position_m
+    # a 5 Hz corner holds 10 m^2/s^5 of white jerk to sqrt(3 psd / (16 w^5)) = 248 um per axis (stationary)
+    assert 20e-6 < np.std(offset) < 2e-3
+    truth = read_parameters(tmp_path / "moving" / "truth_parameters.json")
+    assert truth["motion.white_jerk_psd"].value == 10.0
+    code, _, err = run(["simulate", "multibeam", "--out", tmp_path / "mb", "--white-jerk", "1"], capsys)
+    assert code == 2 and "--white-jerk: applies to the kinematic scenarios" in err and not (tmp_path / "mb").exists()
+    code, _, err = run(["simulate", "cube", "--out", tmp_path / "c", "--white-jerk-corner", "1"], capsys)
+    assert code == 2 and "needs --white-jerk" in err
+
+
 def test_replay_writes_path_and_refuses_bad_input(tmp_path, capsys, short_cube):
     out = tmp_path / "out"
     code, stdout, _ = run(["replay", short_cube / "log.csv", "--scene", short_cube / "scene.toml", "--lag", "0.2",

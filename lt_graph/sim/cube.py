@@ -171,6 +171,5 @@ def simulate(seed: int = 0, duration_scale: float = 1.0, laps: int = 1, rate_sca
     if noise is not None:
         notes += ("the scene states the nominal noise; the true reading noise is in truth_parameters.json",)
     if motion is not None:
-        notes += (f"the target moves off the commanded path by white jerk of {motion.psd_m2_s5:g} m^2/s^5 per axis, "
-                  f"held by a {motion.corner_hz:g} Hz corner",)
+        notes += (motion.describe(),)
     return Simulation("cube", seed, log, the_scene, truth, parameters, notes, noise=noise)

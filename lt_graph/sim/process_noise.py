@@ -54,6 +54,11 @@ class WhiteJerkMotion:
         if not (math.isfinite(self.step_s) and self.step_s > 0.0):
             raise ValueError(f"step_s must be finite and > 0, got {self.step_s!r}")
 
+    def describe(self) -> str:
+        """One line for a simulation's notes."""
+        held = f"held by a {self.corner_hz:g} Hz corner" if self.corner_hz > 0 else "without a corner"
+        return f"the target moves off the commanded path by white jerk of {self.psd_m2_s5:g} m^2/s^5 per axis, {held}"
+
     @property
     def omega(self) -> float:
         return 2.0 * math.pi * self.corner_hz

@@ -34,6 +34,7 @@ from ..io.units import to_rad
 from ..models.readings import TrackerPose
 from . import Simulation, cube
 from .noise import ReadingNoiseTruth, known_trackers, noise_parameters, truth_for
+from .process_noise import WhiteJerkMotion, motion_parameters, moving
 from .readings import noisy_spherical_readings
 
 T2_POSITION_M = np.array([7.6, 2.0, 0.3])
@@ -49,14 +50,15 @@ PRIOR_ROTATION_DEG = 0.2
 
 def simulate(seed: int = 0, duration_scale: float = 1.0, rate_scale: float = 1.0, *, laps: int = 1,
              noise: ReadingNoiseTruth | Mapping[str, ReadingNoiseTruth] | None = None,
-             readings: int | None = None) -> Simulation:
+             readings: int | None = None, motion: WhiteJerkMotion | None = None) -> Simulation:
     """Simulate the two-tracker run (module docstring); ``rate_scale`` scales both trackers' rates (the truth
     stays on the 1 kHz grid); ``laps``: the cube path run that many times (as in ``cube``).
 
     ``noise``: the readings' true noise, one :class:`lt_graph.sim.noise.ReadingNoiseTruth` for both trackers
     or a mapping ``{"T1": ..., "T2": ...}`` (a tracker left out keeps the plain noise); the scene states the
     nominal sigmas, the truth parameters carry the true ones.  ``readings``: exactly that many rows of both
-    trackers together, the path repeated as often as needed (instead of ``laps`` and ``duration_scale``)."""
+    trackers together, the path repeated as often as needed (instead of ``laps`` and ``duration_scale``).
+    ``motion``: a random motion of the target on top of the commanded path, as in ``cube.simulate``."""
     known_trackers(noise, ("T1", "T2"))
     rng = np.random.default_rng(seed)
     rates = {"T1": cube.scaled_rate(cube.RATE_HZ, rate_scale), "T2": cube.scaled_rate(T2_RATE_HZ, rate_scale)}
@@ -83,6 +85,7 @@ def simulate(seed: int = 0, duration_scale: float = 1.0, rate_scale: float = 1.0
         last = np.sort(np.concatenate([stamps["T1"], stamps["T2"]]))[int(readings) - 1]
         stamps = {k: v[v <= last] for k, v in stamps.items()}
         duration = float(last) + 1.0 / cube.RATE_HZ  # the truth's grid reaches past the last reading
+    trajectory = moving(trajectory, motion, seed, np.array([0.0, duration]))
     values = {tracker.id: noisy_spherical_readings(trajectory, stamps[tracker.id], latency[tracker.id],
                                                    TrackerPose.of(tracker), tracker.measurement_sigmas,
                                                    truth_for(noise, tracker.id), rng)
@@ -110,9 +113,11 @@ def simulate(seed: int = 0, duration_scale: float = 1.0, rate_scale: float = 1.0
         ParameterEstimate("T2.position_m", T2_POSITION_M.copy()),
         ParameterEstimate("T2.rotation_rpy_deg", T2_RPY_DEG.copy()),
         ParameterEstimate("T2.latency_s", latency["T2"]),
-    ) + noise_parameters(noise, (reference, t2_true)))
+    ) + noise_parameters(noise, (reference, t2_true)) + motion_parameters(motion))
     notes = (f"T1 at the origin, {rates['T1']:g} Hz; T2 at {T2_POSITION_M.tolist()} m, {rates['T2']:g} Hz from "
              f"{T2_START_S} s; the cube path of 'simulate cube'",)
     if noise is not None:
         notes += ("the scene states the nominal noise; the true reading noise is in truth_parameters.json",)
+    if motion is not None:
+        notes += (motion.describe(),)
     return Simulation("twotrackers", seed, log, scene, truth, parameters, notes, noise=noise)
