@@ -329,24 +329,22 @@ def _fold_count(text: str) -> int:
     return value
 
 
-def _positive_float(text: str) -> float:
+def _finite_number(text: str, what: str, accepted) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text}") from None
+    if not accepted(value) or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
     return value
+
+
+def _positive_float(text: str) -> float:
+    return _finite_number(text, "a positive number", lambda v: v > 0)
 
 
 def _nonnegative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}") from None
-    if not value >= 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
-    return value
+    return _finite_number(text, "a number >= 0", lambda v: v >= 0)
 
 
 def _rate(text: str) -> float | str:
