@@ -44,7 +44,7 @@ class WhiteJerkMotion:
 
     psd_m2_s5: float
     corner_hz: float = 2.0
-    step_s: float = 1e-4
+    step_s: float = 5e-4
 
     def __post_init__(self):
         if not (math.isfinite(self.psd_m2_s5) and self.psd_m2_s5 >= 0.0):
