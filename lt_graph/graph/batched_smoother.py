@@ -82,7 +82,7 @@ SPEED_PASSES = 2
 
 def smooth_batched(log: Log, scene: Scene, options):
     """:func:`lt_graph.graph.smoother.smooth` on the batched engine (the caller checked ``batch_supported``)."""
-    from .smoother import SmootherResult, _say, initial_guess, path_of, reestimated_modes
+    from .smoother import SmootherResult, _say, initial_guess, path_of, position_named_covariance, reestimated_modes
 
     seconds: dict[str, float] = {}
     if options.segments is not None or options.scheduler is not None:
@@ -185,9 +185,12 @@ def smooth_batched(log: Log, scene: Scene, options):
         path = path_of(problem.epoch_times, values.states, covariance_path, problem.interval_modes, scene)
     parameters, warnings = apply_observability(parameters, observability, scene)
     position_named = None
-    if options.position_border_covariance and isinstance(marginals, StructuredMarginals) and n_epochs:
-        _, keys, _, transform = named_transform(model, values.border)
-        position_named = marginals.position_cross(keys) @ transform.T if keys else np.zeros((n_epochs, 3, 0))
+    if options.position_border_covariance and marginals is not None and n_epochs:
+        if isinstance(marginals, StructuredMarginals):
+            _, keys, _, transform = named_transform(model, values.border)
+            position_named = marginals.position_cross(keys) @ transform.T if keys else np.zeros((n_epochs, 3, 0))
+        else:  # GTSAM's marginals after a failed pivot
+            position_named = position_named_covariance(model, full_values(), marginals)
     seconds["marginals"] += time.perf_counter() - start
     return SmootherResult(path, parameters, model, full_values, filtered, whitened, names, covariance, solves,
                           seconds, observability, warnings, position_named)

@@ -90,6 +90,21 @@ class Marginals:
         """The marginal covariance of one variable (tangent space)."""
         return np.asarray(self._marginal(key))
 
+    def position_cross(self, epoch_keys: Sequence[int], keys: Sequence[int], state_model="ct") -> np.ndarray:
+        """Every epoch's position covariance with the variables ``keys`` (len(epoch_keys), 3, their stacked
+        tangent dimensions): one GTSAM joint marginal per epoch, for the GTSAM engine's (short) logs; the
+        batched engine keeps them from its elimination (:meth:`StructuredMarginals.position_cross`)."""
+        index = np.asarray(resolve_model(state_model).position_index)
+        marginals = self.gtsam
+        if marginals is None:
+            raise KeyError("the positions' covariances with the unknowns need GTSAM's marginals")
+        rows = []
+        for epoch in epoch_keys:
+            joint = marginals.jointMarginalCovariance(gtsam.KeyVector([int(epoch)] + [int(k) for k in keys]))
+            rows.append(np.hstack([np.asarray(joint.at(int(epoch), int(k)))[index] for k in keys])
+                        if len(keys) else np.zeros((3, 0)))
+        return np.array(rows).reshape(len(epoch_keys), 3, -1)
+
     def position_covariances(self, keys: Sequence[int], state_model=None) -> np.ndarray:
         """(len(keys), 3, 3): position blocks; ``state_model`` gives the position components of state vectors
         (None: ``Point3`` keys, or vectors whose first three entries are the position)."""

@@ -65,7 +65,7 @@ from .determinacy import apply_observability
 from .model_observability import observability_of
 from .observability import Observability
 from .marginals import Marginals
-from .naming import named_covariance, named_parameters
+from .naming import named_covariance, named_parameters, named_transform
 from .solver import SolverParams, SolverResult, optimize
 from .initial_points import initial_points
 from .stack import with_large_stack
@@ -116,8 +116,9 @@ class SmootherOptions:
     noise: object = None
     manoeuvre_margin_s: float = 0.02  # CV intervals this close to a CA / CT stretch take its mode (docstring)
     marginals: bool = True
-    # keep every epoch's position covariance with the named unknowns (SmootherResult.position_named_covariance;
-    # the batched engine, unsegmented): (n_epochs, 3, unknowns) floats
+    # keep every epoch's position covariance with the named unknowns (SmootherResult.position_named_covariance):
+    # (n_epochs, 3, unknowns) floats; the batched engine from its elimination, the GTSAM engine by one joint
+    # marginal per epoch; not the segmented solve
     position_border_covariance: bool = False
     progress: bool = True
     # "batched": the graph evaluated in batches and solved by its arrow structure (lt_graph.graph.batched, .arrow),
@@ -561,8 +562,19 @@ def _smooth(log: Log, scene: Scene, options: SmootherOptions) -> SmootherResult:
         observability = observability_of(model, values, scene)
     parameters, warnings = apply_observability(parameters, observability, scene)
     seconds["observability"] = time.perf_counter() - start
+    position_named = position_named_covariance(model, values, marginals) \
+        if options.position_border_covariance and marginals is not None and model.epoch_keys else None
     return SmootherResult(path, parameters, model, values, filtered, whitened, names, covariance, solves, seconds,
-                          observability, warnings)
+                          observability, warnings, position_named)
+
+
+def position_named_covariance(model: ModelGraph, values, marginals) -> np.ndarray:
+    """Every epoch's position covariance with the named unknowns (n_epochs, 3, len(covariance_names)): the
+    marginals' position-unknown blocks carried to the names by :func:`~lt_graph.graph.naming.named_transform`."""
+    _, keys, _, transform = named_transform(model, values)
+    if not keys:
+        return np.zeros((len(model.epoch_keys), 3, 0))
+    return marginals.position_cross(model.epoch_keys, keys) @ transform.T
 
 
 def _states_of(model: ModelGraph, values: gtsam.Values) -> np.ndarray:

@@ -1,6 +1,7 @@
 """The path's NEES given the unknowns' errors (lt_graph.graph.smoother.conditional_consistency) and the positions'
 covariances with the unknowns it needs (SmootherOptions.position_border_covariance)."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import gtsam
@@ -62,3 +63,15 @@ def test_the_positions_covariance_with_the_latency_is_gtsams_joint_marginal():
         exact = joint[[0, 3, 6], -1]  # the state's position components against the latency
         np.testing.assert_allclose(cross[k, :, 0], exact, rtol=1e-5, atol=1e-9 * np.abs(exact).max())
         assert np.max(np.abs(exact)) > 1e-3 * np.sqrt(result.path.covariance_m2[k].trace() * joint[-1, -1])
+
+
+def test_the_gtsam_engine_gives_the_same_covariances_with_the_unknowns():
+    log, scene = lt.read(DATASETS / "cube" / "log.csv", DATASETS / "cube" / "scene.toml")
+    log = log.select((log.time_s > 3.2) & (log.time_s < 3.3))
+    options = SmootherOptions(progress=False, position_border_covariance=True)
+    batched = lt.smooth(log, scene, options=options).details
+    exact = lt.smooth(log, scene, options=replace(options, engine="gtsam")).details
+    assert exact.covariance_names == batched.covariance_names == ["T1.latency_s"]
+    scale = np.abs(exact.position_named_covariance).max()
+    np.testing.assert_allclose(batched.position_named_covariance, exact.position_named_covariance,
+                               rtol=1e-4, atol=1e-6 * scale)
