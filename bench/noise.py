@@ -31,13 +31,6 @@ def _truth_sigmas(sim) -> dict[str, float]:
             or p.name.endswith("noise_dof")}
 
 
-def anees_band(n_epochs: int, d: int = 3, correlation_epochs: float = 1.0) -> tuple[float, float]:
-    """The 95 % band of a mean NEES over ``n_epochs`` (chi-square, ``d`` dof, about ``n / correlation``
-    independent terms)."""
-    m = max(1.0, n_epochs / correlation_epochs)
-    return float(stats.chi2.ppf(0.025, d * m) / m), float(stats.chi2.ppf(0.975, d * m) / m)
-
-
 def batch_means_band(nees: np.ndarray, batches: int = 20, d: int = 3) -> tuple[float, float, float]:
     """``(low, high, correlation_epochs)``: the 95 % band of a run's mean NEES about ``d`` from the run's own
     scatter, by non-overlapping batch means (Flegal & Jones 2010, "Batch means and spectral variance estimators

@@ -19,6 +19,7 @@ import time
 import gtsam
 import numpy as np
 
+from factors.target import resolve_model
 from ..io.parameters import ParameterSet
 from ..models.speed_densities import interval_speed_scales
 from ..types import Log, Scene
@@ -29,10 +30,13 @@ from .build import ModelGraph, build
 from .determinacy import apply_observability
 from .marginals import Marginals, StructuredMarginals
 from .batched_observability import observability_batched
-from .naming import named_covariance, named_parameters, named_transform
+from .naming import named_covariance, named_parameters
 from .solver import SolverParams
 
 __all__ = ["smooth_batched", "DeferredModelGraph"]
+
+#: the position components of an epoch's state (the common layout of the motion models)
+POSITION_INDEX = np.asarray(resolve_model("ct").position_index)
 
 
 class DeferredModelGraph(ModelGraph):
@@ -184,13 +188,8 @@ def smooth_batched(log: Log, scene: Scene, options):
             else np.full((n_epochs, 3, 3), np.nan)
         path = path_of(problem.epoch_times, values.states, covariance_path, problem.interval_modes, scene)
     parameters, warnings = apply_observability(parameters, observability, scene)
-    position_named = None
-    if options.position_border_covariance and marginals is not None and n_epochs:
-        if isinstance(marginals, StructuredMarginals):
-            _, keys, _, transform = named_transform(model, values.border)
-            position_named = marginals.position_cross(keys) @ transform.T if keys else np.zeros((n_epochs, 3, 0))
-        else:  # GTSAM's marginals after a failed pivot
-            position_named = position_named_covariance(model, full_values(), marginals)
+    position_named = position_named_covariance(model, values.border, marginals) \
+        if options.position_border_covariance and marginals is not None and n_epochs else None
     seconds["marginals"] += time.perf_counter() - start
     return SmootherResult(path, parameters, model, full_values, filtered, whitened, names, covariance, solves,
                           seconds, observability, warnings, position_named)
@@ -382,10 +381,10 @@ def structured_marginals(problem: BatchProblem, values: BatchValues, position_bo
     (:meth:`~lt_graph.graph.arrow.ArrowSystem.border_cross_covariances`)."""
     try:
         system, _ = problem.linearize_factored(values, 0.0)
-        chain, points, border = system.marginals(np.asarray([0, 3, 6]))
+        chain, points, border = system.marginals(POSITION_INDEX)
     except NotPositiveDefinite:
         return None
-    cross = system.border_cross_covariances(np.asarray([0, 3, 6]), border)[0] if position_border else None
+    cross = system.border_cross_covariances(POSITION_INDEX, border)[0] if position_border else None
     point_keys = [problem.point_keys[j] for j in sorted(problem.point_index, key=problem.point_index.get)]
     return StructuredMarginals(problem.epoch_keys, chain, point_keys, points, problem.border_keys,
                                problem.border_dims, border, cross)

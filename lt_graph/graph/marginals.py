@@ -188,9 +188,12 @@ class StructuredMarginals:
         self._border_covariance = border_covariance
         self._position_border = position_border
 
-    def position_cross(self, keys: Sequence[int]) -> np.ndarray:
+    def position_cross(self, epoch_keys: Sequence[int], keys: Sequence[int], state_model="ct") -> np.ndarray:
         """Every epoch's position covariance with the border unknowns ``keys`` (N, 3, their stacked tangent
-        dimensions), in the order of ``keys``; kept only when the marginals were asked for it."""
+        dimensions), in the order of ``keys``; kept only when the marginals were asked for it, for every epoch
+        (``epoch_keys``: all of them, in order, as :class:`Marginals.position_cross` takes them)."""
+        if len(epoch_keys) != len(self._epoch_keys):
+            raise KeyError("the positions' covariances with the unknowns are kept for every epoch at once")
         if self._position_border is None:
             raise KeyError("the positions' covariances with the unknowns were not kept "
                            "(SmootherOptions.position_border_covariance)")

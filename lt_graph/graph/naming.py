@@ -94,10 +94,10 @@ def _blocks_of(unknown: Unknown, values: gtsam.Values) -> list[NamedBlock]:
     raise ValueError(f"unknown kind {unknown.kind!r}")
 
 
-def named_transform(model: ModelGraph, values: gtsam.Values) -> tuple[list[str], list[int], list[int], np.ndarray]:
-    """``(names, keys, dims, T)``: the component names (``T2.position_m[0]``, ``T2.latency_s``, ...), the variables
-    they come from in order with their tangent dimensions, and the Jacobian ``T`` (names x the keys' stacked
-    tangent spaces) that carries a tangent covariance to the names'."""
+def named_transform(model: ModelGraph, values: gtsam.Values) -> tuple[list[str], list[int], np.ndarray]:
+    """``(names, keys, T)``: the component names (``T2.position_m[0]``, ``T2.latency_s``, ...), the variables they
+    come from in order, and the Jacobian ``T`` (names x the keys' stacked tangent spaces) that carries a tangent
+    covariance to the names'."""
     named = blocks(model, values)
     keys = list(dict.fromkeys(b.key for b in named))
     dims = [next(b.jacobian.shape[1] for b in named if b.key == k) for k in keys]
@@ -109,12 +109,12 @@ def named_transform(model: ModelGraph, values: gtsam.Values) -> tuple[list[str],
         full[:, start:start + b.jacobian.shape[1]] = b.jacobian
         rows.append(full)
         names += [b.name] if b.scalar else [f"{b.name}[{i}]" for i in range(b.jacobian.shape[0])]
-    return names, keys, dims, (np.vstack(rows) if rows else np.zeros((0, 0)))
+    return names, keys, (np.vstack(rows) if rows else np.zeros((0, 0)))
 
 
 def named_covariance(model: ModelGraph, values: gtsam.Values, marginals: Marginals) -> tuple[list[str], np.ndarray]:
     """Component names (``T2.position_m[0]``, ``T2.latency_s``, ...) and their joint covariance."""
-    names, keys, _, transform = named_transform(model, values)
+    names, keys, transform = named_transform(model, values)
     if not keys:
         return [], np.zeros((0, 0))
     joint = marginals.joint(keys)

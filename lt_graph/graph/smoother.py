@@ -571,7 +571,7 @@ def _smooth(log: Log, scene: Scene, options: SmootherOptions) -> SmootherResult:
 def position_named_covariance(model: ModelGraph, values, marginals) -> np.ndarray:
     """Every epoch's position covariance with the named unknowns (n_epochs, 3, len(covariance_names)): the
     marginals' position-unknown blocks carried to the names by :func:`~lt_graph.graph.naming.named_transform`."""
-    _, keys, _, transform = named_transform(model, values)
+    _, keys, transform = named_transform(model, values)
     if not keys:
         return np.zeros((len(model.epoch_keys), 3, 0))
     return marginals.position_cross(model.epoch_keys, keys) @ transform.T
