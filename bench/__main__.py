@@ -27,6 +27,7 @@ BENCHMARKS = {
     "calibration_peer": "bench.calibration_peer",
     "robust": "bench.robust",
     "noise": "bench.noise",
+    "replay_noise": "bench.replay_noise",
 }
 
 

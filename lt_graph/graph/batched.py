@@ -771,6 +771,20 @@ def _diagonal_whitening(sigmas: np.ndarray, present: np.ndarray) -> np.ndarray:
     return out
 
 
+def interval_rows(mode: str, dt: float, motion, level: int = 0) -> tuple[bool, np.ndarray, np.ndarray]:
+    """``(is_ct, rows_k, rows_next)``: one interval class's whitened rows on ``x_k`` and ``x_{k+1}`` (CT: zeros and
+    the whitening of its nonlinear residual), its densities ``motion.psd`` times ``2^(level / SCALE_GRID)``
+    (:meth:`BatchProblem.set_modes`' scale steps; the replay's window makes its classes with it too)."""
+    psd = motion.psd if level == 0 else {name: value * 2.0 ** (level / SCALE_GRID) for name, value in motion.psd.items()}
+    covariance = interval_covariance(mode, dt, psd, turn_rate_psd=motion.turn_rate_psd, sigma_idle=motion.sigma_idle,
+                                     sigma_switch=motion.sigma_switch, sigma_turn_switch=motion.sigma_turn_switch)
+    w = sqrt_information(covariance)
+    if mode == "ct":
+        return True, np.zeros((DIMENSION, DIMENSION)), w
+    a_k, a_next = _linear_rows(mode, dt)
+    return False, w @ a_k, w @ a_next
+
+
 class BatchProblem:
     """The graph of :func:`lt_graph.graph.build.build` as flat arrays (same arguments, same model).
 
@@ -1020,21 +1034,10 @@ class BatchProblem:
             c = table.get((mode, dt, level))
             if c is None:
                 c = table[(mode, dt, level)] = len(dts)
-                psd = motion.psd if level == 0 else \
-                    {name: value * 2.0 ** (level / SCALE_GRID) for name, value in motion.psd.items()}
-                covariance = interval_covariance(mode, dt, psd, turn_rate_psd=motion.turn_rate_psd,
-                                                 sigma_idle=motion.sigma_idle, sigma_switch=motion.sigma_switch,
-                                                 sigma_turn_switch=motion.sigma_turn_switch)
-                w = sqrt_information(covariance)
-                if mode == "ct":
-                    rows_k.append(np.zeros((DIMENSION, DIMENSION)))
-                    rows_next.append(w)
-                    is_ct.append(True)
-                else:
-                    a_k, a_next = _linear_rows(mode, dt)
-                    rows_k.append(w @ a_k)
-                    rows_next.append(w @ a_next)
-                    is_ct.append(False)
+                ct, row_k, row_next = interval_rows(mode, dt, motion, level)
+                rows_k.append(row_k)
+                rows_next.append(row_next)
+                is_ct.append(ct)
                 dts.append(dt)
             klass[k] = c
         shape = (-1, DIMENSION, DIMENSION)

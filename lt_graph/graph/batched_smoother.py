@@ -244,16 +244,20 @@ def noise_covariances(log: Log, scene: Scene, options, noise, velocity: np.ndarr
     """``(R of every row, robust loss, its k)`` under ``noise`` at the targets' ``velocity`` (n_rows, 3): the
     Gaussian's ``R`` and ``options``' loss, or a Student-t's reweighting (:func:`noise_problem`)."""
     covariances = noise.reading_covariances(log, scene, velocity)
-    robust, robust_k = options.robust, options.robust_k
-    if noise.dof is not None:
-        p = 3.0
-        if for_marginals:
-            covariances = covariances * ((noise.dof + p + 2.0) / (noise.dof + p))
-            robust, robust_k = None, None
-        else:
-            covariances = covariances * (noise.dof / (noise.dof + p))
-            robust, robust_k = "cauchy", float(np.sqrt(noise.dof + p))
-    return covariances, robust, robust_k
+    if noise.dof is None:
+        return covariances, options.robust, options.robust_k
+    factor, robust, robust_k = student_reading_noise(noise.dof, for_marginals)
+    return covariances * factor, robust, robust_k
+
+
+def student_reading_noise(dof: float, for_marginals: bool = False) -> tuple[float, str | None, float | None]:
+    """``(factor on R, loss, k)`` of Student-t readings with ``dof`` (:func:`noise_problem`): the Cauchy loss with
+    ``k^2 = nu + p`` on ``R nu / (nu + p)`` (the t's reweighting), or for the marginals the Gaussian of the
+    expected information ``R (nu + p + 2) / (nu + p)`` and no loss; ``p = 3`` components."""
+    p = 3.0
+    if for_marginals:
+        return (dof + p + 2.0) / (dof + p), None, None
+    return dof / (dof + p), "cauchy", float(np.sqrt(dof + p))
 
 
 def _row_epochs(log: Log, options):

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PSD_ROWS", "student_scales", "scales_changed", "reweight_motion", "MAX_REWEIGHTS", "effective_dof", "fit_motion_dof",
+__all__ = ["PSD_ROWS", "student_scales", "scales_of_distances", "scales_changed", "reweight_motion", "MAX_REWEIGHTS", "effective_dof", "fit_motion_dof",
            "student_log_likelihood", "process_distances"]
 
 #: the rows of an interval's whitened process residual that its mode's density scales
@@ -65,6 +65,12 @@ def student_scales(problem, values, dof: float, base: np.ndarray | None = None) 
     ``base``: each interval's density scale before the t's (the speed schedule's,
     :mod:`lt_graph.models.speed_densities`): the t's weight is of the distance at that density, and multiplies it."""
     d2, p = process_distances(problem, values)
+    return scales_of_distances(d2, p, dof, base)
+
+
+def scales_of_distances(d2: np.ndarray, p: np.ndarray, dof: float, base: np.ndarray | None = None) -> np.ndarray:
+    """:func:`student_scales` from the intervals' distances ``d2`` at the unscaled density and their row counts
+    ``p`` (0: a switch, scale ``base`` or 1): ``base (nu + d2 / base) / (nu + p)``."""
     if base is None:
         return np.where(p > 0, (dof + d2) / (dof + np.maximum(p, 1)), 1.0)
     return np.where(p > 0, base * (dof + d2 / base) / (dof + np.maximum(p, 1)), base)

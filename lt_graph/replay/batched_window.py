@@ -59,8 +59,7 @@ import gtsam
 import numpy as np
 from numba import njit
 
-from factors.noise import sqrt_information
-from factors.switching import DIMENSION, _linear_rows, interval_covariance
+from factors.switching import DIMENSION
 
 from ..graph.arrow import (
     ArrowSystem,
@@ -81,9 +80,12 @@ from ..graph.batched import (
     _evaluate_motion,
     _linearize_factor_chain,
     _whitening,
+    SCALE_GRID,
     batched_kinds,
+    interval_rows,
 )
 from ..graph.build import STATE_MODEL, first_state_sigmas, row_covariances
+from ..graph.heavy_motion import PSD_ROWS, scales_of_distances
 from ..graph.marginals import JointCovariance
 from ..models.instruments import Spherical
 from ..models.motion import MODELS
@@ -180,31 +182,23 @@ def supported(scene: Scene, static_rows: int) -> bool:
 
 
 class _Tables:
-    """The intervals' whitened rows, one class per distinct (factor mode, step) (``BatchProblem.set_modes``)."""
+    """The intervals' whitened rows, one class per distinct (factor mode, step, density scale step)
+    (``BatchProblem.set_modes``, :func:`lt_graph.graph.batched.interval_rows`)."""
 
     def __init__(self, motion):
         self.motion = motion
-        self.index: dict[tuple[str, float], int] = {}
+        self.index: dict[tuple[str, float, int], int] = {}
         self.rows_k, self.rows_next, self.is_ct, self.steps = [], [], [], []
         self._arrays = None
 
-    def classify(self, mode: str, dt: float) -> int:
-        key = (mode, round(float(dt), 12))
+    def classify(self, mode: str, dt: float, level: int = 0) -> int:
+        key = (mode, round(float(dt), 12), int(level))
         c = self.index.get(key)
         if c is None:
-            m = self.motion
-            covariance = interval_covariance(mode, dt, m.psd, turn_rate_psd=m.turn_rate_psd, sigma_idle=m.sigma_idle,
-                                             sigma_switch=m.sigma_switch, sigma_turn_switch=m.sigma_turn_switch)
-            w = sqrt_information(covariance)
-            if mode == "ct":
-                self.rows_k.append(np.zeros((DIMENSION, DIMENSION)))
-                self.rows_next.append(w)
-                self.is_ct.append(True)
-            else:
-                a_k, a_next = _linear_rows(mode, dt)
-                self.rows_k.append(w @ a_k)
-                self.rows_next.append(w @ a_next)
-                self.is_ct.append(False)
+            ct, row_k, row_next = interval_rows(mode, float(dt), self.motion, int(level))
+            self.rows_k.append(row_k)
+            self.rows_next.append(row_next)
+            self.is_ct.append(ct)
             self.steps.append(float(dt))
             c = self.index[key] = len(self.steps) - 1
             self._arrays = None
@@ -243,8 +237,16 @@ class BatchedWindow:
     def __init__(self, model, scene: Scene, max_iterations: int = 4):
         self.model, self.scene = model, scene
         self.max_iterations = int(max_iterations)
-        self.robust_code = ROBUST_CODES[model.robust]
-        self.robust_k = float(model.robust_k if model.robust_k is not None else _ROBUST_K.get(model.robust, 1.0))
+        # Student-t readings (a noise estimate's): the t's reweighting to solve, the expected information's
+        # whitening (this factor on the solve's) for the marginals, as the batch smoother (module docstring)
+        factor, robust, robust_k = model.reading_loss(expected=False)
+        self.robust_code = ROBUST_CODES[robust]
+        self.robust_k = float(robust_k if robust_k is not None else _ROBUST_K.get(robust, 1.0))
+        self._expected_whitening = None if factor == 1.0 else math.sqrt(factor / model.reading_loss(expected=True)[0])
+        noise = model.noise
+        #: the density schedule of a noise estimate: speed scales and / or the Student-t process noise's dof
+        self._speed_scales = bool(getattr(noise, "speed_scales", None)) if noise is not None else False
+        self._motion_dof = getattr(noise, "motion_dof", None) if noise is not None else None
         self.priors, initial = model.unknowns()
         self.border = gtsam.Values(initial)
         self.border_keys = [int(k) for k in model.unknown_keys]
@@ -262,6 +264,11 @@ class BatchedWindow:
         self.first = 0  # number of the window's oldest epoch
         self.states = np.zeros((0, DIMENSION))
         self.klass = np.zeros(0, np.int64)  # class of the interval k -> k + 1, for k < size - 1
+        self.interval_mode: list[str] = []  # and its factor mode, step and density scale step (the class's key)
+        self.interval_step = np.zeros(0)
+        self.interval_level = np.zeros(0, np.int64)
+        self.interval_base = np.zeros(0, np.int64)  # the speed class's step (the schedule's base)
+        self._entry_speed: float | None = None  # the front end's speed at the newest epoch, as it entered
         self.row_epoch = np.zeros(0, np.int64)  # absolute epoch numbers, nondecreasing
         self.row_group = np.zeros(0, np.int64)
         self.row_ideal = np.zeros((0, 3))
@@ -331,7 +338,7 @@ class BatchedWindow:
         if n_new:
             if numbers.start != self.first + self.size:
                 raise ValueError("epochs must enter in order")
-            new_classes = []
+            new_classes, new_modes, new_steps = [], [], []
             previous = self._last_time if self.size else None
             for i in range(n_new):
                 t = float(times[i])
@@ -339,11 +346,25 @@ class BatchedWindow:
                     self.first_prior = np.array(states[0], float)
                 elif previous is not None:
                     new_classes.append(self.tables.classify(modes[i], t - previous))
+                    new_modes.append(modes[i])
+                    new_steps.append(t - previous)
                 previous = t
             self._last_time = previous
-            self.states = np.concatenate([self.states, np.asarray(states, float).reshape(-1, DIMENSION)])
+            states = np.asarray(states, float).reshape(-1, DIMENSION)
+            self.states = np.concatenate([self.states, states])
+            # each new interval's speed class: of the front end's speeds at its two epochs as they entered (the
+            # window's own solution would hold a path starting from rest at the tight density of rest)
+            entered = np.linalg.norm(states[:, _VELOCITY], axis=1)
+            speed = np.concatenate([[entered[0] if self._entry_speed is None else self._entry_speed], entered])
+            self._entry_speed = float(entered[-1])
             if new_classes:
+                speed = speed[-(len(new_classes) + 1):]
                 self.klass = np.concatenate([self.klass, np.asarray(new_classes, np.int64)])
+                self.interval_mode.extend(new_modes)
+                self.interval_step = np.concatenate([self.interval_step, new_steps])
+                self.interval_base = np.concatenate([self.interval_base,
+                                                     self.model.speed_levels(0.5 * (speed[:-1] + speed[1:]))])
+                self.interval_level = np.concatenate([self.interval_level, np.zeros(len(new_classes), np.int64)])
             if len(self.tables.steps) > 4096:
                 self.klass = self.tables.compact(self.klass)[self.klass]
         if len(rows):
@@ -354,7 +375,8 @@ class BatchedWindow:
     def _add_rows(self, rows: Log, numbers: np.ndarray) -> None:
         readings = rows.readings()
         # the time-stamp term's velocity: the front end's at each row's epoch (the states as they entered)
-        covariances = self.model.reading_covariances(rows, readings, self.states[numbers - self.first][:, _VELOCITY])
+        covariances = self.model.reading_covariances(rows, readings, self.states[numbers - self.first][:, _VELOCITY],
+                                                     expected=False)
         n = len(rows)
         ideal = np.zeros((n, 3))
         present = np.isfinite(readings).astype(float)
@@ -428,9 +450,14 @@ class BatchedWindow:
             C += H[DIMENSION:, DIMENSION:]
             gb += grad[DIMENSION:]
 
-    def _solve_once(self, lam: float):
-        """One fused linearise-and-factorise pass at the current values and its step (not applied)."""
+    def _solve_once(self, lam: float, expected: bool = False):
+        """One fused linearise-and-factorise pass at the current values and its step (not applied).
+        ``expected``: the readings at the Student-t's expected information, no loss, factorised only (the
+        marginals' system: returns it alone)."""
         states, border = self.states, self.border
+        whiten, robust_code, robust_k = self.row_whiten, self.robust_code, self.robust_k
+        if expected:
+            whiten, robust_code, robust_k = self.row_whiten * self._expected_whitening, ROBUST_CODES[None], 1.0
         n, nb = len(states), self.nb
         D, E, B, g, y = self._workspace(n)
         C = np.zeros((nb, nb))
@@ -450,13 +477,15 @@ class BatchedWindow:
             motion = (self.klass, *self.tables.arrays()) if n > 1 else _NO_MOTION
             _, _, bad = _linearize_factor_chain(
                 states, *motion, *_CT_INDEX, row_start, self.row_group, self.row_epoch - self.first, self.row_ideal,
-                self.row_present, np.arange(len(self.row_epoch), dtype=np.int64), self.row_whiten, self._kinds, rot,
-                trans, lat, off, self._cols, self.robust_code, self.robust_k, has_extra, float(lam), D, E, B, g, C,
+                self.row_present, np.arange(len(self.row_epoch), dtype=np.int64), whiten, self._kinds, rot,
+                trans, lat, off, self._cols, robust_code, robust_k, has_extra, float(lam), D, E, B, g, C,
                 gb, schur, schur_rhs, _NO_DIAGONAL)
             if bad >= 0:
                 raise NotPositiveDefinite(f"window epoch {bad}: pivot not positive")
         system = ArrowSystem(D, E, B, g, np.zeros((0, 3, 3)), np.zeros((0, 3, nb)), np.zeros((0, 3)), C, gb,
                              chain_factored=True, chain_schur=schur, chain_rhs=schur_rhs, factored_lambda=float(lam))
+        if expected:
+            return system
         np.copyto(y, g)  # (L^-1 (-g)): the solve overwrites it, the marginalisation needs it
         chain, _, border_delta = system.solve(float(lam), in_place=True)
         return system, y, chain, border_delta
@@ -494,6 +523,7 @@ class BatchedWindow:
         :meth:`leave` and the unknowns' covariance."""
         self.updates += 1
         solved = min(self._solved, self.size)  # epochs solved at an update before (the others are IMM guesses)
+        self._schedule()
         for i in range(max(1, max_iterations or self.max_iterations)):
             lam, (system, y, chain, border_delta) = self._factorised()
             states, border = self.states.copy(), gtsam.Values(self.border)
@@ -513,6 +543,46 @@ class BatchedWindow:
                 break  # the older part was converged and the new epochs' guesses were good: they are refined later
         self._solved = self.size
 
+    def _schedule(self) -> None:
+        """The intervals' density scales under a noise estimate's schedule, at the window's current states (the
+        last update's solution, the new epochs' IMM guesses), before the update solves: each interval's speed
+        class's scale (:func:`lt_graph.models.speed_densities.interval_speed_scales`: the mean of its two epochs'
+        speeds, the front end's as they entered) and the Student-t process noise's weight of its residual on top
+        (:func:`lt_graph.graph.heavy_motion.student_scales`), rounded to the batch problem's scale steps.  One
+        reweighting per update: an interval is reweighted at every update it spends in the window, the batch
+        smoother's iteratively reweighted passes spread over the lag."""
+        n = len(self.klass)
+        if not n or not (self._speed_scales or self._motion_dof is not None):
+            return
+        states = self.states[:n + 1]
+        solved = np.arange(n) < min(self._solved, self.size) - 1
+        level = self.interval_base
+        if self._speed_scales and solved.any():
+            speed = np.linalg.norm(states[:, _VELOCITY], axis=1)
+            level = np.where(solved, self.model.speed_levels(0.5 * (speed[:-1] + speed[1:])), level)
+        if self._motion_dof is not None:
+            is_ct, rows_k, rows_next, _, _, _, steps = self.tables.arrays()
+            r, jk, jn = np.empty((n, DIMENSION)), np.empty((n, DIMENSION, DIMENSION)), np.empty((n, DIMENSION, DIMENSION))
+            _evaluate_motion(np.ascontiguousarray(states), self.klass, is_ct, rows_k, rows_next, steps, *_CT_INDEX, r,
+                             jk, jn)
+            p = np.array([PSD_ROWS.get(m, 0) for m in self.interval_mode], np.int64)
+            d2 = np.sum(np.where(np.arange(DIMENSION)[None, :] < p[:, None], r, 0.0) ** 2, axis=1) \
+                * np.exp2(self.interval_level / SCALE_GRID)  # (the distance at the unscaled density)
+            scale = scales_of_distances(d2, p, self._motion_dof, np.exp2(level / SCALE_GRID))
+            # an interval's weight from a solution only: a new epoch's IMM guess is not one (its residual would
+            # loosen the interval, and a loosened interval can stay at the t's looser fixed point)
+            level = np.where(solved, np.rint(np.log2(scale) * SCALE_GRID).astype(np.int64), level)
+        changed = np.flatnonzero(level != self.interval_level)
+        if not len(changed):
+            return
+        classify, modes, step_of = self.tables.classify, self.interval_mode, self.interval_step
+        for k in changed.tolist():  # (the intervals whose scale moved a step: a few per update once settled)
+            self.klass[k] = classify(modes[k], step_of[k], int(level[k]))
+        self.interval_level = level
+        self._last = None
+        if len(self.tables.steps) > 4096:
+            self.klass = self.tables.compact(self.klass)[self.klass]
+
     # ------------------------------------------------------------------ leaving
 
     def leave(self, count: int, marginalize: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -527,7 +597,13 @@ class BatchedWindow:
         if count > n:
             raise ValueError(f"cannot remove {count} of {n} epochs")
         prior = self._marginal_prior(count, system, y, lin_states, lin_border) if marginalize and count < n else None
+        if prior is not None and self._expected_whitening is not None:
+            # Student-t readings: the prior's curvature at their expected information, its gradient the t's
+            # (the solve's): the epochs after it get the batch smoother's marginals, not the weights' information
+            curvature = self._marginal_prior(count, self._marginal_system(), y, lin_states, lin_border, expected=True)[0]
+            prior = (curvature,) + prior[1:]
         border_covariance = self.border_covariance()
+        system = self._marginal_system()
         chain = np.empty((count, len(_POSITION), len(_POSITION)))
         _leaving_marginals(system.chain_diagonal, system.chain_next, system.chain_border, border_covariance, count,
                            _POSITION, chain)
@@ -539,8 +615,13 @@ class BatchedWindow:
         self._last = None
         return states, chain[:count]
 
-    def _marginal_prior(self, m, system, y, lin_states, lin_border):
+    def _marginal_prior(self, m, system, y, lin_states, lin_border, expected: bool = False):
+        """The marginal prior on ``[epoch m, border]`` from ``system`` (module docstring); ``expected``: the leaving
+        readings at the Student-t's expected information (``system`` then :meth:`_marginal_system`'s)."""
         nb, dim = self.nb, DIMENSION
+        whiten, robust_code, robust_k = self.row_whiten, self.robust_code, self.robust_k
+        if expected:
+            whiten, robust_code, robust_k = self.row_whiten * self._expected_whitening, ROBUST_CODES[None], 1.0
         Y, L_next = system.chain_border, system.chain_next  # Y_k and M_k of the chain's factorisation
         M, Yl, yl = L_next[m - 1], Y[m - 1], y[m - 1]
         # the leaving epochs' readings' border blocks, and the previous prior's, at the factorisation's point
@@ -555,9 +636,9 @@ class BatchedWindow:
                 sel = np.flatnonzero(groups == gi)
                 _accumulate_readings(self._kinds[gi], True, np.ascontiguousarray(self.row_epoch[sel] - self.first),
                                      lin_states, np.ascontiguousarray(self.row_ideal[sel]),
-                                     np.ascontiguousarray(self.row_present[sel]), np.ascontiguousarray(self.row_whiten[sel]),
-                                     rot[gi], trans[gi], lat[gi], off[gi], self._cols[gi], self.robust_code,
-                                     self.robust_k, True, D0, B0, g0, C, gb)
+                                     np.ascontiguousarray(self.row_present[sel]), np.ascontiguousarray(whiten[sel]),
+                                     rot[gi], trans[gi], lat[gi], off[gi], self._cols[gi], robust_code, robust_k,
+                                     True, D0, B0, g0, C, gb)
         if self.marginal is not None and nb:
             H, g_old, x_lin, b_lin = self.marginal
             dz = np.concatenate([lin_states[0] - x_lin, self._border_vector(b_lin, lin_border)])
@@ -589,6 +670,10 @@ class BatchedWindow:
         self._solved = max(0, self._solved - count)
         self.states = self.states[count:]
         self.klass = self.klass[count:] if len(self.klass) >= count else self.klass[:0]
+        self.interval_mode = self.interval_mode[count:]
+        self.interval_step = self.interval_step[count:]
+        self.interval_level = self.interval_level[count:]
+        self.interval_base = self.interval_base[count:]
         stop = int(np.searchsorted(self.row_epoch, self.first))
         self.row_epoch, self.row_group = self.row_epoch[stop:], self.row_group[stop:]
         self.row_ideal, self.row_present, self.row_whiten = self.row_ideal[stop:], self.row_present[stop:], \
@@ -604,11 +689,31 @@ class BatchedWindow:
             if not self.size:
                 return getattr(self, "_border_covariance", np.zeros((self.nb, self.nb)))
             self.update()
-        system, _, _, _, lam = self._last
         if not self.nb:
             return np.zeros((0, 0))
+        lam = self._last[4]
+        system = self._marginal_system()
         schur = system.border + lam * np.eye(self.nb) - system.chain_schur
         return _border_inverse(0.5 * (schur + schur.T))  # (as ArrowSystem.marginals)
+
+    def _marginal_system(self) -> ArrowSystem:
+        """The last factorisation's system, or for Student-t readings the same window factorised at their expected
+        information (one more pass, kept until the next update: the marginals' system, as ``smooth``'s; the
+        marginal prior keeps the solve's factorisation, the eliminated epochs' weights at the t's solution)."""
+        system, _, states, border, lam = self._last
+        if self._expected_whitening is None:
+            return system
+        cached = getattr(self, "_expected", None)
+        if cached is not None and cached[0] is self._last:
+            return cached[1]
+        current = self.states, self.border
+        self.states, self.border = states, border  # (the factorisation's point)
+        try:
+            expected = self._solve_once(lam, expected=True)
+        finally:
+            self.states, self.border = current
+        self._expected = (self._last, expected)
+        return expected
 
     def estimates(self) -> gtsam.Values:
         return gtsam.Values(self.border)

@@ -86,18 +86,52 @@ class ReplayModel:
         self._replaced = parameter_priors(self.base, self.scene, self.parameters, self.parameters_source)
         self._noise_at_parameters()
 
-    def reading_covariances(self, rows, readings, velocity_m_s=None):
+    def reading_covariances(self, rows, readings, velocity_m_s=None, expected: bool = True):
         """Each row's noise (n, 3, 3), or None for the scene's shared sigmas: the log's own per-reading noise
         (:func:`~lt_graph.graph.build.row_covariances`), replaced by ``noise``'s where the replay has one:
         ``a + b d`` and, for a tracker with a ``sigma_time_s``, the time-stamp term of Ulrich eq. 20-21 at
         ``velocity_m_s`` (n, 3; zeros for static points).  The streaming window gives it the front end's
         velocity at the reading's epoch (the IMM's, with its lookahead): the one it knows when the reading
-        enters, as the batch smoother's first solve takes the filter's.  None: no time-stamp term."""
+        enters, as the batch smoother's first solve takes the filter's.  None: no time-stamp term.
+        Student-t readings: ``R`` times :meth:`reading_loss`'s factor (``expected`` as there)."""
         from ..graph.build import row_covariances
 
         if self.noise is None:
             return row_covariances(rows, self.scene, readings)
-        return self.noise.reading_covariances(rows, self.scene, velocity_m_s)
+        covariances = self.noise.reading_covariances(rows, self.scene, velocity_m_s)
+        if self.noise.dof is not None:
+            covariances = covariances * self.reading_loss(expected)[0]
+        return covariances
+
+    def reading_loss(self, expected: bool = True) -> tuple[float, str | None, float | None]:
+        """``(factor on R, loss, k)`` of the readings: the user's loss on ``R`` (factor 1), or for Student-t readings
+        of ``noise`` (:func:`lt_graph.graph.batched_smoother.student_reading_noise`) the Cauchy reweighting
+        (``expected=False``: the batched window solves the t's MAP with it and takes its marginals at the expected
+        information, as ``smooth`` does) or the Gaussian of the expected information (``expected``: the ISAM2
+        window, whose marginals come from its Bayes tree at the factors' own weights: a Gaussian at the t's
+        Fisher information gives ``smooth``'s covariances, with a Gaussian's estimate instead of the t's MAP)."""
+        if self.noise is None or self.noise.dof is None:
+            return 1.0, self.robust, self.robust_k
+        from ..graph.batched_smoother import student_reading_noise
+
+        factor, robust, robust_k = student_reading_noise(self.noise.dof, for_marginals=expected)
+        return factor, (self.robust if expected else robust), (self.robust_k if expected else robust_k)
+
+    def speed_levels(self, speed_m_s: np.ndarray) -> np.ndarray:
+        """Each interval's density scale step (``2^(level / SCALE_GRID)``, :meth:`lt_graph.graph.batched.BatchProblem.
+        set_modes`' grid) of its speed class (:func:`lt_graph.models.speed_densities.speed_class`; ``speed_m_s``: the
+        mean speed of its two epochs) under ``noise.speed_scales``; zeros without them."""
+        speed_m_s = np.asarray(speed_m_s, float)
+        scales = getattr(self.noise, "speed_scales", None) if self.noise is not None else None
+        if not scales:
+            return np.zeros(speed_m_s.shape, np.int64)
+        from ..graph.batched import SCALE_GRID
+        from ..models.speed_densities import SPEED_EDGES_M_S, speed_class
+
+        table = np.ones(len(SPEED_EDGES_M_S) + 1)
+        for c, value in scales.items():
+            table[int(c)] = float(value)
+        return np.rint(np.log2(table[speed_class(speed_m_s)]) * SCALE_GRID).astype(np.int64)
 
     # ------------------------------------------------------------------ unknowns
 
@@ -140,40 +174,48 @@ class ReplayModel:
         return gtsam.PriorFactorVector(key, np.asarray(state, float),
                                        gtsam.noiseModel.Diagonal.Sigmas(first_state_sigmas()))
 
-    def interval(self, mode: str, key_k: int, key_next: int, dt: float):
-        """The motion factor of one interval (module docstring: the same as ``interval_factor``)."""
+    def interval(self, mode: str, key_k: int, key_next: int, dt: float, level: int = 0):
+        """The motion factor of one interval (module docstring: the same as ``interval_factor``), its densities
+        times ``2^(level / SCALE_GRID)`` (:meth:`speed_levels`)."""
         m = self.motion
-        cache_key = (mode, round(float(dt), 12))
+        cache_key = (mode, round(float(dt), 12), int(level))
         cached = self._motion_cache.get(cache_key)
         if cached is None:
-            cached = self._motion_template(mode, float(dt))
+            cached = self._motion_template(mode, float(dt), int(level))
             if len(self._motion_cache) > 4096:
                 self._motion_cache.clear()
             self._motion_cache[cache_key] = cached
         if mode == "ct":
-            return motion_factor("ct", key_k, key_next, float(dt), m.psd["ct"], turn_rate_psd=m.turn_rate_psd,
-                                 noise=cached)
+            return motion_factor("ct", key_k, key_next, float(dt), self._psd(level)["ct"],
+                                 turn_rate_psd=m.turn_rate_psd, noise=cached)
         a_k, a_next, b, unit = cached
         point = gtsam.Values()
         point.insert(key_k, _ZERO)
         point.insert(key_next, _ZERO)
         return gtsam.LinearContainerFactor(gtsam.JacobianFactor(key_k, a_k, key_next, a_next, b, unit), point)
 
-    def stiffness(self, mode: str, dt: float) -> float:
+    def stiffness(self, mode: str, dt: float, level: int = 0) -> float:
         """The largest whitened coefficient of an interval's factor (0 for CT, whose noise is the larger):
         its square against the readings' information says how ill-conditioned the normal equations get."""
         if mode == "ct":
             return 0.0
-        self.interval(mode, K.state(0), K.state(1), dt)  # fills the cache
-        a_k, a_next, _, _ = self._motion_cache[(mode, round(float(dt), 12))]
+        self.interval(mode, K.state(0), K.state(1), dt, level)  # fills the cache
+        a_k, a_next, _, _ = self._motion_cache[(mode, round(float(dt), 12), int(level))]
         return float(max(np.abs(a_k).max(), np.abs(a_next).max()))
 
-    def _motion_template(self, mode: str, dt: float):
+    def _psd(self, level: int) -> dict:
+        from ..graph.batched import SCALE_GRID
+
+        psd = self.motion.psd
+        return psd if not level else {name: value * 2.0 ** (level / SCALE_GRID) for name, value in psd.items()}
+
+    def _motion_template(self, mode: str, dt: float, level: int = 0):
         m = self.motion
+        psd = self._psd(level)
         if mode == "ct":
-            return process_noise_model("ct", dt, m.psd["ct"], turn_rate_psd=m.turn_rate_psd)
+            return process_noise_model("ct", dt, psd["ct"], turn_rate_psd=m.turn_rate_psd)
         k0, k1 = K.state(0), K.state(1)
-        template = interval_factor(mode, k0, k1, dt, m.psd, turn_rate_psd=m.turn_rate_psd, sigma_idle=m.sigma_idle,
+        template = interval_factor(mode, k0, k1, dt, psd, turn_rate_psd=m.turn_rate_psd, sigma_idle=m.sigma_idle,
                                    sigma_switch=m.sigma_switch, sigma_turn_switch=m.sigma_turn_switch)
         point = gtsam.Values()
         point.insert(k0, _ZERO)

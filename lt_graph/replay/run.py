@@ -241,7 +241,10 @@ class _Run:
         self.batcher = Batcher(update_period(lag_s, options.period_s))
         self.front = None
         if surveyed.kinematic_rows:
-            filter_options = FilterOptions(turn_rate_psd=options.smoother.turn_rate_psd, progress=False)
+            # the front end's densities: a noise estimate's (its modes then agree with the window's densities)
+            noise = options.smoother.noise
+            filter_options = FilterOptions(psd=getattr(noise, "psd", None), turn_rate_psd=options.smoother.turn_rate_psd,
+                                           progress=False)
             self.front = OnlineFront(scene, anchored_trackers(scene, surveyed.complete_kinematic), filter_options,
                                      options.smoother.manoeuvre_margin_s)
         settings = options.settings
@@ -254,6 +257,7 @@ class _Run:
         self._deferred: Log | None = None  # rows of static points not yet initialised
         self._started_unknowns = False
         self._previous_time: float | None = None
+        self._previous_speed: float | None = None  # the front end's speed at the last epoch entered
         self._relinearize_next: list[int] = []
         self._rows = 0
         self._latest = -math.inf
@@ -409,14 +413,20 @@ class _Run:
         if not len(numbers):
             return numbers, inverse, relinearizable
         previous = self._previous_time
-        self._check_conditioning(times, modes, previous)
+        # each interval's speed class (the noise's speed scales): the front end's speeds as the epochs enter
+        speed = np.linalg.norm(np.asarray(states, float)[:, _VELOCITY], axis=1)
+        before = np.concatenate([[self._previous_speed if self._previous_speed is not None else speed[0]], speed[:-1]])
+        levels = self.model.speed_levels(0.5 * (before + speed)).tolist()
+        self._previous_speed = float(speed[-1])
+        self._check_conditioning(times, modes, previous, levels)
         for i, number in enumerate(numbers):
             key = K.state(number)
             values.insert(key, states[i])
             if number == 0:
                 graph.add(self.model.first_state_prior(key, states[i]))
             else:
-                graph.add(self.model.interval(modes[i], K.state(number - 1), key, float(times[i]) - previous))
+                graph.add(self.model.interval(modes[i], K.state(number - 1), key, float(times[i]) - previous,
+                                              levels[i]))
             previous = float(times[i])
         self._previous_time = previous
         self._relinearize_next = [K.state(n) for n in numbers]
@@ -444,14 +454,15 @@ class _Run:
         self._modes.extend(raw)
         return numbers, times, inverse, states, modes
 
-    def _check_conditioning(self, times: np.ndarray, modes: list, previous: float | None) -> None:
+    def _check_conditioning(self, times: np.ndarray, modes: list, previous: float | None, levels: list) -> None:
         """Switch the smoother to QR before the first interval whose factor is too stiff for Cholesky."""
         if self.smoother.settings.factorization == "QR":
             return
         steps = np.diff(np.concatenate([[previous], times])) if previous is not None else np.diff(times)
         intervals = modes if previous is not None else modes[1:]
-        for mode, dt in set(zip(intervals, np.round(steps, 12).tolist())):
-            if self.model.stiffness(mode, dt) > STIFF_FOR_CHOLESKY:
+        scaled = levels if previous is not None else levels[1:]
+        for mode, dt, level in set(zip(intervals, np.round(steps, 12).tolist(), scaled)):
+            if self.model.stiffness(mode, dt, level) > STIFF_FOR_CHOLESKY:
                 self.smoother.use_qr()
                 return
 
