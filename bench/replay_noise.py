@@ -1,4 +1,4 @@
-"""Fixed-lag replay with a noise estimate: ``replay --noise-from`` with the estimate's Student-t shapes and speed scales.
+"""Fixed-lag replay with a noise estimate: ``replay --noise-from`` with its Student-t shapes and speed scales.
 
 ``smooth --noise estimate`` writes the reading noise, the motion densities, the Student-t shapes of the readings
 (``T1.noise_dof``) and of the process noise (``motion.dof``) and the speed classes' density scales
@@ -40,7 +40,8 @@ import json, resource, sys
 from lt_graph.graph.smoother import SmootherOptions
 from lt_graph.replay import ReplayOptions, replay
 log, scene, out, noise, lag, gap = sys.argv[1:7]
-options = ReplayOptions(progress=False, smoother=SmootherOptions(progress=False, gap_epoch_s=float(gap) if gap != "-" else None))
+smoother = SmootherOptions(progress=False, gap_epoch_s=None if gap == "-" else float(gap))
+options = ReplayOptions(progress=False, smoother=smoother)
 usage = resource.getrusage(resource.RUSAGE_SELF)
 cpu0 = usage.ru_utime + usage.ru_stime
 s = replay(log, scene, float(lag), out, options=options, noise_from=noise)
@@ -147,7 +148,8 @@ def _real(tmp: Path) -> None:
     for name in ("UDP_dyn1_trajectory", "UDP_dyn2_3D_orientation"):
         folder = tmp / name
         folder.mkdir()
-        subprocess.run([str(Path(sys.executable).parent / "lt-graph"), "import", "auto", str(source / f"{name}.csv"), "--out",
+        command = str(Path(sys.executable).parent / "lt-graph")
+        subprocess.run([command, "import", "auto", str(source / f"{name}.csv"), "--out",
                         str(folder / "log.csv"), "--scene-out", str(folder / "scene.toml")], cwd=ROOT, check=True,
                        capture_output=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
         log, scene = lt.read(folder / "log.csv", folder / "scene.toml")

@@ -542,7 +542,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "values and covariances as priors")
     p.add_argument("--noise-from", metavar="PARAMETERS_JSON",
                    help="parameters.json of an earlier smooth / calibrate --noise estimate run: the reading noise "
-                   "(a + b d, the time-stamp term) and motion densities estimated there instead of the scene's")
+                   "(a + b d, the time-stamp term), motion densities, Student-t shapes and speed scales estimated there "
+                   "instead of the scene's")
     p.add_argument("--engine", choices=("batched", "isam2"), default="batched",
                    help="the window: re-solved from flat arrays (batched, default; static points, Leica-corrected "
                    "and gimbal-mirror trackers use isam2) or updated incrementally in ISAM2")

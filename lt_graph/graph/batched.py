@@ -775,7 +775,8 @@ def interval_rows(mode: str, dt: float, motion, level: int = 0) -> tuple[bool, n
     """``(is_ct, rows_k, rows_next)``: one interval class's whitened rows on ``x_k`` and ``x_{k+1}`` (CT: zeros and
     the whitening of its nonlinear residual), its densities ``motion.psd`` times ``2^(level / SCALE_GRID)``
     (:meth:`BatchProblem.set_modes`' scale steps; the replay's window makes its classes with it too)."""
-    psd = motion.psd if level == 0 else {name: value * 2.0 ** (level / SCALE_GRID) for name, value in motion.psd.items()}
+    psd = motion.psd if level == 0 else \
+        {name: value * 2.0 ** (level / SCALE_GRID) for name, value in motion.psd.items()}
     covariance = interval_covariance(mode, dt, psd, turn_rate_psd=motion.turn_rate_psd, sigma_idle=motion.sigma_idle,
                                      sigma_switch=motion.sigma_switch, sigma_turn_switch=motion.sigma_turn_switch)
     w = sqrt_information(covariance)

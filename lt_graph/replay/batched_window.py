@@ -44,6 +44,17 @@ solved again at every update:
   (1e-9).  :mod:`.run`'s warm-up applies unchanged; it matters less here than for the ISAM2 window, which
   keeps the unknowns at their linearisation point: without it, T2's pose of ``datasets/twotrackers``
   ends 7e-4 sigma from the batch smoother's here, 6.5 sigma in ISAM2 (``tests/replay/test_replay_warm_up``).
+* **A noise estimate** (``replay --noise-from``, the model's ``noise``): Student-t readings are solved by the
+  t's reweighting (the batch smoother's Cauchy rule, :func:`lt_graph.graph.batched_smoother.student_reading_noise`),
+  and the leaving marginals, the unknowns' covariance and the marginal prior's curvature come from one more
+  factorisation of the window at the t's expected information (``R (nu + p + 2) / (nu + p)``, the batch
+  smoother's marginals; the prior's gradient stays the t's).  Each interval's density is scaled by its speed
+  class's scale (:mod:`lt_graph.models.speed_densities`: the front end's speeds while its epochs are new, the
+  window's solution once they are solved) and by the Student-t process noise's weight of its residual
+  (:func:`lt_graph.graph.heavy_motion.scales_of_distances`), recomputed before every update
+  (:meth:`BatchedWindow._schedule`): the batch smoother's reweighted passes, spread over the updates an
+  interval spends in the window.  A new epoch's IMM guess gets no t weight: its residual is not a solution's,
+  and a loosened interval can stay at the t's looser fixed point (docs/noise.md).
 * **Threads**: no numpy call of a size that wakes OpenBLAS' threads (they spin after each call and take
   the other core: the replay's CPU time was 1.6x its own work before ``_half_square`` and ``_gram``).
 
@@ -264,7 +275,9 @@ class BatchedWindow:
         self.first = 0  # number of the window's oldest epoch
         self.states = np.zeros((0, DIMENSION))
         self.klass = np.zeros(0, np.int64)  # class of the interval k -> k + 1, for k < size - 1
-        self.interval_mode: list[str] = []  # and its factor mode, step and density scale step (the class's key)
+        # and its factor mode (an index into _mode_names), step and density scale step (the class's key)
+        self.interval_mode = np.zeros(0, np.int64)
+        self._mode_names: list[str] = []
         self.interval_step = np.zeros(0)
         self.interval_level = np.zeros(0, np.int64)
         self.interval_base = np.zeros(0, np.int64)  # the speed class's step (the schedule's base)
@@ -360,7 +373,7 @@ class BatchedWindow:
             if new_classes:
                 speed = speed[-(len(new_classes) + 1):]
                 self.klass = np.concatenate([self.klass, np.asarray(new_classes, np.int64)])
-                self.interval_mode.extend(new_modes)
+                self.interval_mode = np.concatenate([self.interval_mode, [self._mode_code(m) for m in new_modes]])
                 self.interval_step = np.concatenate([self.interval_step, new_steps])
                 self.interval_base = np.concatenate([self.interval_base,
                                                      self.model.speed_levels(0.5 * (speed[:-1] + speed[1:]))])
@@ -562,10 +575,11 @@ class BatchedWindow:
             level = np.where(solved, self.model.speed_levels(0.5 * (speed[:-1] + speed[1:])), level)
         if self._motion_dof is not None:
             is_ct, rows_k, rows_next, _, _, _, steps = self.tables.arrays()
-            r, jk, jn = np.empty((n, DIMENSION)), np.empty((n, DIMENSION, DIMENSION)), np.empty((n, DIMENSION, DIMENSION))
+            r = np.empty((n, DIMENSION))
+            jk, jn = np.empty((n, DIMENSION, DIMENSION)), np.empty((n, DIMENSION, DIMENSION))
             _evaluate_motion(np.ascontiguousarray(states), self.klass, is_ct, rows_k, rows_next, steps, *_CT_INDEX, r,
                              jk, jn)
-            p = np.array([PSD_ROWS.get(m, 0) for m in self.interval_mode], np.int64)
+            p = np.array([PSD_ROWS.get(m, 0) for m in self._mode_names], np.int64)[self.interval_mode]
             d2 = np.sum(np.where(np.arange(DIMENSION)[None, :] < p[:, None], r, 0.0) ** 2, axis=1) \
                 * np.exp2(self.interval_level / SCALE_GRID)  # (the distance at the unscaled density)
             scale = scales_of_distances(d2, p, self._motion_dof, np.exp2(level / SCALE_GRID))
@@ -575,13 +589,22 @@ class BatchedWindow:
         changed = np.flatnonzero(level != self.interval_level)
         if not len(changed):
             return
-        classify, modes, step_of = self.tables.classify, self.interval_mode, self.interval_step
-        for k in changed.tolist():  # (the intervals whose scale moved a step: a few per update once settled)
-            self.klass[k] = classify(modes[k], step_of[k], int(level[k]))
+        # the new classes, one table lookup per distinct (mode, step, level) of the intervals that moved
+        keys = np.rec.fromarrays([self.interval_mode[changed], np.round(self.interval_step[changed], 12),
+                                  level[changed]])
+        distinct, inverse = np.unique(keys, return_inverse=True)
+        classes = np.array([self.tables.classify(self._mode_names[int(m)], float(dt), int(lv))
+                            for m, dt, lv in distinct.tolist()], np.int64)
+        self.klass[changed] = classes[inverse.ravel()]
         self.interval_level = level
         self._last = None
         if len(self.tables.steps) > 4096:
             self.klass = self.tables.compact(self.klass)[self.klass]
+
+    def _mode_code(self, mode: str) -> int:
+        if mode not in self._mode_names:
+            self._mode_names.append(mode)
+        return self._mode_names.index(mode)
 
     # ------------------------------------------------------------------ leaving
 
@@ -600,7 +623,8 @@ class BatchedWindow:
         if prior is not None and self._expected_whitening is not None:
             # Student-t readings: the prior's curvature at their expected information, its gradient the t's
             # (the solve's): the epochs after it get the batch smoother's marginals, not the weights' information
-            curvature = self._marginal_prior(count, self._marginal_system(), y, lin_states, lin_border, expected=True)[0]
+            curvature = self._marginal_prior(count, self._marginal_system(), y, lin_states, lin_border,
+                                             expected=True)[0]
             prior = (curvature,) + prior[1:]
         border_covariance = self.border_covariance()
         system = self._marginal_system()

@@ -19,7 +19,9 @@ The replay feeds the same factors as ``smooth``: it is built from the parts of
   ``(mode, dt)`` and its whitened matrices are reused in a new ``LinearContainerFactor``
   for each interval (a fraction of the cost of building the factor again); the CT factor is
   :func:`factors.motion.motion_factor` with its noise model cached per step (what
-  ``interval_factor('ct', ...)`` builds).
+  ``interval_factor('ct', ...)`` builds).  With a noise estimate's speed scales each interval's
+  densities are scaled by its speed class (:meth:`ReplayModel.speed_levels`, in the batch problem's
+  scale steps), and the cache is per ``(mode, dt, level)``.
 * **First state**: the weak prior ``build`` puts on epoch 0.
 """
 

@@ -146,8 +146,11 @@ def replay(log_path: str | os.PathLike, scene_path: str | os.PathLike, lag_s: fl
 
     ``noise_from``: a ``parameters.json`` of ``smooth --noise estimate``: its reading noise (``a + b d`` per
     component, and the time-stamp term of Ulrich eq. 20-21 at the front end's velocity of each reading's epoch)
-    and motion densities replace the scene's (:func:`lt_graph.models.noise.noise_model_from_parameters`); the
-    Student-t shapes and the speed scales are not applied (the window is Gaussian, one density per mode).
+    and motion densities replace the scene's (:func:`lt_graph.models.noise.noise_model_from_parameters`), in the
+    window and in the front end's IMM; its speed scales scale each interval's density by its speed class
+    (:mod:`lt_graph.models.speed_densities`), and its Student-t shapes apply as in the batch smoother: the
+    readings' in both windows (:meth:`.model.ReplayModel.reading_loss`), the process noise's in the batched
+    window (:meth:`.batched_window.BatchedWindow.update`; the ISAM2 window keeps one density per mode and class).
 
     Raises :class:`~lt_graph.errors.InputError` (before writing anything) for a bad log, scene, parameters file
     or lag.  Returns the summary with ``interrupted=True`` after SIGINT / SIGTERM (the file then holds the
@@ -243,8 +246,8 @@ class _Run:
         if surveyed.kinematic_rows:
             # the front end's densities: a noise estimate's (its modes then agree with the window's densities)
             noise = options.smoother.noise
-            filter_options = FilterOptions(psd=getattr(noise, "psd", None), turn_rate_psd=options.smoother.turn_rate_psd,
-                                           progress=False)
+            filter_options = FilterOptions(psd=getattr(noise, "psd", None),
+                                           turn_rate_psd=options.smoother.turn_rate_psd, progress=False)
             self.front = OnlineFront(scene, anchored_trackers(scene, surveyed.complete_kinematic), filter_options,
                                      options.smoother.manoeuvre_margin_s)
         settings = options.settings

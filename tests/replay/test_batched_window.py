@@ -240,7 +240,8 @@ def _noise_runs(folder, sim, tmp_path, extra, engines):
     from lt_graph.io.parameters import read_parameters
     from lt_graph.models.noise import noise_model_from_parameters
 
-    files = {"with": _noise_file(tmp_path / "with.json", sim, extra), "without": _noise_file(tmp_path / "without.json", sim, {})}
+    files = {"with": _noise_file(tmp_path / "with.json", sim, extra),
+             "without": _noise_file(tmp_path / "without.json", sim, {})}
     runs = {}
     for label, engine in [("with", e) for e in engines] + [("without", "batched")]:
         summary = replay(folder / "log.csv", folder / "scene.toml", 0.3, tmp_path / f"{label}_{engine}",
