@@ -304,7 +304,7 @@ def smooth(log: Log, scene: Scene, *, strategy: str = "viterbi", robust: str | N
 
 def _noise_model(log: Log, scene: Scene, noise, options, **estimate_options):
     """``(NoiseModel or None, NoiseEstimate or None)`` for the ``noise`` keyword of :func:`smooth`."""
-    from .models.noise import NoiseModel, noise_model_from_parameters
+    from .models.noise import NoiseModel, read_noise_model
 
     if noise is None or (isinstance(noise, str) and noise == "scene"):
         return None, None
@@ -316,13 +316,7 @@ def _noise_model(log: Log, scene: Scene, noise, options, **estimate_options):
         estimate = estimate_noise(log, scene, options, **estimate_options)
         return estimate.model, estimate
     if isinstance(noise, (str, os.PathLike)):
-        from .io.parameters import read_parameters
-
-        model = noise_model_from_parameters(read_parameters(noise), scene)
-        if model is None:
-            raise InputError(str(noise), "holds no noise estimate (no T1.sigma_range_m, T1.sigma_time_s, "
-                             "motion.psd.*: a parameters.json of smooth --noise estimate)")
-        return model, None
+        return read_noise_model(noise, scene), None
     raise ValueError(f"noise must be 'scene', 'estimate', a NoiseModel or a parameters.json path, got {noise!r}")
 
 

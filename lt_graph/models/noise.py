@@ -208,6 +208,20 @@ def is_noise_parameter(name: str) -> bool:
     return quantity.startswith(("sigma_", "correlation_")) or quantity == "noise_dof"
 
 
+def read_noise_model(path, scene: Scene) -> NoiseModel:
+    """The :class:`NoiseModel` of a ``parameters.json`` at ``path`` (:func:`noise_model_from_parameters`), for
+    ``replay --noise-from``, ``lt.smooth(noise=path)`` and ``lt.Replay(noise=path)``.  Raises
+    :class:`~lt_graph.errors.InputError` for a bad file or one that holds no noise estimate."""
+    from ..errors import InputError
+    from ..io.parameters import read_parameters
+
+    model = noise_model_from_parameters(read_parameters(path), scene)
+    if model is None:
+        raise InputError(str(path), "holds no noise estimate (no T1.sigma_range_m, T1.sigma_time_s, motion.psd.*: "
+                         "a parameters.json of smooth --noise estimate)")
+    return model
+
+
 def noise_model_from_parameters(parameters, scene: Scene) -> NoiseModel | None:
     """The :class:`NoiseModel` a ``parameters.json`` of an estimate holds (``T1.sigma_range_m``,
     ``T1.sigma_range_m_per_m``, ``T1.sigma_time_s``, ``T1.noise_dof``, ``motion.psd.ca``, ``motion.dof``,

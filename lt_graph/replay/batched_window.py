@@ -560,7 +560,8 @@ class BatchedWindow:
         """The intervals' density scales under a noise estimate's schedule, at the window's current states (the
         last update's solution, the new epochs' IMM guesses), before the update solves: each interval's speed
         class's scale (:func:`lt_graph.models.speed_densities.interval_speed_scales`: the mean of its two epochs'
-        speeds, the front end's as they entered) and the Student-t process noise's weight of its residual on top
+        speeds, the window's solution's once both are solved, the front end's as they entered before) and the
+        Student-t process noise's weight of its residual on top, once solved
         (:func:`lt_graph.graph.heavy_motion.student_scales`), rounded to the batch problem's scale steps.  One
         reweighting per update: an interval is reweighted at every update it spends in the window, the batch
         smoother's iteratively reweighted passes spread over the lag."""

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import threading
+from dataclasses import replace
 
 import numpy as np
 
@@ -25,6 +26,7 @@ from ..errors import InputError
 from ..graph.smoother import MODE_NAMES, SmootherOptions, motion_settings
 from ..graph.stack import with_large_stack
 from ..io.inputs import check_points, check_sigmas, resolve_readings
+from ..models.noise import NoiseModel, read_noise_model
 from ..types import Log, ParameterSet, PathEstimate, Scene
 from .model import ReplayModel
 from .run import ReplayOptions, _Run, run_class
@@ -68,7 +70,9 @@ class Replay:
     ``scene``: a validated :class:`~lt_graph.types.Scene`; ``lag_s``: the window's lag in seconds of
     log time; ``parameters``: a previous run's :class:`~lt_graph.types.ParameterSet` whose estimates
     become the unknowns' priors (as ``--parameters``); ``smoother``: the motion, robust and gap
-    settings of the batch smoother; ``settle_max_s``: the longest warm-up (:mod:`.run`); ``engine``: the window,
+    settings of the batch smoother; ``noise``: a noise estimate's reading noise, densities, Student-t shapes and
+    speed scales (a :class:`~lt_graph.models.noise.NoiseModel`, or the path of its ``parameters.json``: as
+    ``replay --noise-from``; None: the scene's); ``settle_max_s``: the longest warm-up (:mod:`.run`); ``engine``: the window,
     ``"batched"`` (:mod:`.batched_window`, where it supports the scene and the first rows pushed hold no static
     point: rows of static points pushed later are then a ValueError) or ``"isam2"`` (:mod:`.smoother`).
     Raises :class:`~lt_graph.errors.InputError` for a bad lag or parameters, and from :meth:`push`
@@ -77,17 +81,21 @@ class Replay:
 
     def __init__(self, scene: Scene, lag_s: float = 0.5, *, parameters: ParameterSet | None = None,
                  smoother: SmootherOptions | None = None, settle_max_s: float = 30.0, progress: bool = False,
-                 engine: str = "batched"):
+                 engine: str = "batched", noise=None):
         if not (isinstance(lag_s, (int, float)) and math.isfinite(lag_s) and lag_s >= 0.0):
             raise InputError("lag_s", f"must be a number of seconds >= 0, got {lag_s!r}")
         smoother = smoother or SmootherOptions(progress=False)
+        if noise is not None and not isinstance(noise, NoiseModel):
+            noise = read_noise_model(noise, scene)
+        if noise is not None:
+            smoother = replace(smoother, noise=noise)
         self.scene, self.lag_s = scene, float(lag_s)
         if engine not in ("batched", "isam2"):
             raise ValueError(f"engine must be 'batched' or 'isam2', got {engine!r}")
         self.options = ReplayOptions(smoother=smoother, settle_max_s=settle_max_s, progress=progress,
                                      parameters_json=False, engine=engine)
         self.model = ReplayModel(scene, motion_settings(scene, smoother), parameters, "parameters",
-                                 smoother.robust, smoother.robust_k)
+                                 smoother.robust, smoother.robust_k, smoother.noise)
         self.parameters: ParameterSet | None = None
         self._sink = _EpochCollector()
         self._run: _Run | None = None

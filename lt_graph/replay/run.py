@@ -166,12 +166,9 @@ def replay(log_path: str | os.PathLike, scene_path: str | os.PathLike, lag_s: fl
     surveyed = survey(log_path, scene)
     noise = None
     if noise_from is not None:
-        from ..models.noise import noise_model_from_parameters
+        from ..models.noise import read_noise_model
 
-        noise = noise_model_from_parameters(read_parameters(noise_from), scene)
-        if noise is None:
-            raise InputError(str(noise_from), "holds no noise estimate (no T1.sigma_range_m, T1.sigma_time_s, "
-                             "motion.psd.*: a parameters.json of smooth --noise estimate)")
+        noise = read_noise_model(noise_from, scene)
         options = replace(options, smoother=replace(options.smoother, noise=noise))
     model = ReplayModel(scene, motion_settings(scene, options.smoother), parameters, str(parameters_path or ""),
                         options.smoother.robust, options.smoother.robust_k, noise)

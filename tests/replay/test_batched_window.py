@@ -295,3 +295,27 @@ def test_the_replay_takes_the_student_t_readings_of_a_noise_estimate(short_cube,
     np.testing.assert_allclose((isam2.sigma_m / batch.sigma_m)[rest], 1.0, atol=5e-3)  # measured 0.9989-1.0000
     without = np.median((runs["without_batched"].sigma_m / batch.sigma_m)[rest])
     assert 0.85 < without < 0.95  # measured 0.920 (sqrt(8 / 10) = 0.894 for the readings' share alone)
+
+
+def test_the_in_memory_replay_takes_a_noise_estimate_as_the_file_replay(short_cube, tmp_path):
+    """``lt.Replay(scene, noise=...)`` (a ``parameters.json`` path or its :class:`NoiseModel`) is ``replay
+    --noise-from``: the same epochs and sigmas; a file without a noise estimate is an InputError."""
+    from lt_graph.io.parameters import ParameterSet, read_parameters, write_parameters
+    from lt_graph.models.noise import noise_model_from_parameters
+
+    folder, sim = short_cube
+    file = _noise_file(tmp_path / "noise.json", sim, {"T1.noise_dof": 5.0, "motion.dof": 4.0, **SPEED_SCALES})
+    summary = replay(folder / "log.csv", folder / "scene.toml", 0.3, tmp_path / "file", options=QUIET,
+                     noise_from=file)
+    reference = read_path(summary.path)
+    model = noise_model_from_parameters(read_parameters(file), sim.scene)
+    for noise in (file, model):
+        online = lt.Replay(sim.scene, lag_s=0.3, noise=noise)
+        parts = [online.push(sim.log), online.close()]
+        sigma = np.concatenate([np.sqrt(np.trace(p.covariance_m2, axis1=1, axis2=2)) for p in parts])
+        position = np.concatenate([p.position_m for p in parts])
+        np.testing.assert_allclose(sigma, reference.sigma_m, rtol=1e-5)  # (path.csv: 7 digits)
+        np.testing.assert_allclose(position, reference.position_m, atol=1e-9)
+    write_parameters(tmp_path / "empty.json", ParameterSet([], None, 0))
+    with pytest.raises(lt.InputError, match="holds no noise estimate"):
+        lt.Replay(sim.scene, lag_s=0.3, noise=tmp_path / "empty.json")
