@@ -149,3 +149,9 @@ def test_demo_imports_and_smooths_the_real_t_probe_stream(demo):
     text = path.read_text()
     assert "Real data: a Leica T-Probe stream" in text and "does not fit" in text or "fits" in text
     assert (path.parent / "UDP_dyn1_trajectory.log.csv").is_file()
+    # the stream replayed with the noise estimated from it: the smoother's sigmas per band (measured 1.000 at rest,
+    # 1.009 slow, 1.004 fast; without the estimate's Student-t shapes and speed scales 1.30 at rest)
+    assert "fixed-lag replay with the estimated noise" in text
+    ratio = real["replay_sigma_ratio"]
+    assert set(ratio) == {"rest", "slow", "fast"}
+    assert all(0.95 < r < 1.1 for r in ratio.values()), ratio

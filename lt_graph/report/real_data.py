@@ -8,7 +8,8 @@ stated noise is right (``h`` the reading's leverage, small when the motion model
 readings per degree of freedom), so its RMS per axis says by how much the stated noise is off.
 That ratio is reported in numbers.  Then the stream is validated without truth (:func:`lt_graph.validate`,
 five folds: every held-out reading predicted, its NIS against chi-square), once with the starter scene's
-noise and once with the noise estimated from the stream itself (``noise="estimate"``).
+noise and once with the noise estimated from the stream itself (``noise="estimate"``); and the
+stream replayed with that estimate (:class:`lt_graph.Replay`, lag :data:`REPLAY_LAG_S`) against the smoother.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ __all__ = ["real_stream_section"]
 
 #: path epochs at most this far apart through the stream's beam breaks (sigma shown growing through them)
 GAP_EPOCH_S = 0.1
+#: the fixed-lag replay's lag in the report [s]
+REPLAY_LAG_S = 0.5
 
 
 def real_stream_section(report: Report, source: str | os.PathLike, out: str | os.PathLike, *,
@@ -122,11 +125,12 @@ def _validation(report: Report, log, scene, source: Path, numbers: dict) -> None
     from .noise import noise_section
     from .validation import held_out_section
 
-    estimate = None
+    estimate = smoothed = None
     for noise in ("scene", "estimate"):
         start = time.perf_counter()
         if noise == "estimate":  # once, shown below; every fold runs with it
-            estimate = lt.smooth(log, scene, noise="estimate", gap_epoch_s=GAP_EPOCH_S).noise_estimate
+            smoothed = lt.smooth(log, scene, noise="estimate", gap_epoch_s=GAP_EPOCH_S)
+            estimate = smoothed.noise_estimate
         result = lt.validate(log, scene, folds=5, noise=noise if estimate is None else estimate.model,
                              gap_epoch_s=GAP_EPOCH_S)
         numbers[f"validate_{noise}_s"] = time.perf_counter() - start
@@ -138,6 +142,50 @@ def _validation(report: Report, log, scene, source: Path, numbers: dict) -> None
                          + ("the starter scene's noise" if noise == "scene" else "the noise estimated from the stream"))
         if estimate is not None:
             noise_section(report, estimate, source.name)
+    _replay(report, log, scene, source, smoothed, numbers)
+
+
+def _replay(report: Report, log, scene, source: Path, smoothed, numbers: dict) -> None:
+    """The fixed-lag replay (lag :data:`REPLAY_LAG_S`) with the noise estimated from the stream, against the batch
+    smoother with the same estimate: the position sigmas over time and their median ratio per speed band."""
+    import time
+
+    import lt_graph as lt
+    from ..graph.smoother import SmootherOptions
+    from ..graph.validation import BANDS
+
+    start = time.perf_counter()
+    online = lt.Replay(scene, lag_s=REPLAY_LAG_S, noise=smoothed.noise_estimate.model,
+                       smoother=SmootherOptions(progress=False, gap_epoch_s=GAP_EPOCH_S))
+    parts = [online.push(log), online.close()]
+    numbers["replay_s"] = time.perf_counter() - start
+    time_s = np.concatenate([p.time_s for p in parts])
+    sigma = np.sqrt(np.concatenate([np.trace(p.covariance_m2, axis1=1, axis2=2) for p in parts]))
+    batch = smoothed.path
+    index = np.clip(np.searchsorted(batch.time_s, time_s), 0, len(batch.time_s) - 1)
+    same = np.abs(batch.time_s[index] - time_s) < 1e-9
+    ratio, speed = (sigma / batch.sigma_m[index])[same], np.linalg.norm(batch.velocity_m_s[index], axis=1)[same]
+    rows, bands = [], {}
+    for name, low, high in BANDS:
+        band = (speed >= low) & (speed < high)
+        if band.any():
+            bands[name] = float(np.median(ratio[band]))
+            rows.append([name, int(band.sum()), f"{bands[name]:.3f}", f"{np.percentile(ratio[band], 5):.3f}",
+                         f"{np.percentile(ratio[band], 95):.3f}"])
+    numbers["replay_sigma_ratio"] = bands
+    s = report.section(f"{source.name}: fixed-lag replay with the estimated noise (lag {REPLAY_LAG_S:g} s)")
+    s.text("The same stream read as it arrives (lt.Replay, as `lt-graph replay --noise-from parameters.json`): the "
+           "estimate's reading noise, densities, Student-t shapes and speed scales in a window of "
+           f"{REPLAY_LAG_S:g} s; each epoch leaves with its marginal covariance at that moment. Against the batch "
+           "smoother with the same estimate, which has the whole stream: the replay's sigma is at least the "
+           f"smoother's where the lag cuts off data the smoother uses. {len(time_s)} epochs in "
+           f"{numbers['replay_s']:.1f} s.")
+    fig, ax = plt.subplots(figsize=(10, 3))
+    ax.semilogy(batch.time_s, batch.sigma_m * 1e6, lw=0.8, label="batch smoother")
+    ax.semilogy(time_s, sigma * 1e6, lw=0.8, ls="--", label=f"replay, lag {REPLAY_LAG_S:g} s")
+    ax.set_xlabel("time [s]"), ax.set_ylabel("sigma [um]"), ax.legend()
+    s.figure(fig, "Position sigma over time, both with the noise estimated from the stream.")
+    s.table(["speed band", "epochs", "median sigma ratio replay / smoother", "5 %", "95 %"], rows)
 
 
 def _stated_sigmas(log, scene) -> np.ndarray:
