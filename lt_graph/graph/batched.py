@@ -1028,19 +1028,28 @@ class BatchProblem:
                 raise ValueError("one positive scale per interval")
             grid = np.rint(np.log2(interval_scales) * SCALE_GRID).astype(np.int64)
         self.interval_scales = None if interval_scales is None else np.exp2(grid / SCALE_GRID)
-        table: dict[tuple[str, float, int], int] = {}
-        klass = np.empty(len(marked), np.int64)
+        # one class per distinct (mode, step, level): np.unique over one integer code per interval, the rows made
+        # once per class (no dictionary lookup per interval: an hour at 1 kHz has 3.6 million of them)
         rows_k, rows_next, is_ct, dts = [], [], [], []
-        for k, (mode, dt, level) in enumerate(zip(marked, steps.tolist(), grid.tolist())):
-            c = table.get((mode, dt, level))
-            if c is None:
-                c = table[(mode, dt, level)] = len(dts)
+        if len(marked):
+            names = sorted(set(marked))
+            mode_code = np.fromiter(map({m: i for i, m in enumerate(names)}.__getitem__, marked), np.int64, len(marked))
+            step_values, step_code = np.unique(steps, return_inverse=True)
+            low, levels = int(grid.min()), int(grid.max() - grid.min()) + 1
+            code = (step_code.ravel().astype(np.int64) * len(names) + mode_code) * levels + (grid - low)
+            distinct, klass = np.unique(code, return_inverse=True)
+            for c in distinct.tolist():
+                level = c % levels + low
+                mode = names[(c // levels) % len(names)]
+                dt = float(step_values[c // levels // len(names)])
                 ct, row_k, row_next = interval_rows(mode, dt, motion, level)
                 rows_k.append(row_k)
                 rows_next.append(row_next)
                 is_ct.append(ct)
                 dts.append(dt)
-            klass[k] = c
+            klass = klass.ravel().astype(np.int64)
+        else:
+            klass = np.zeros(0, np.int64)
         shape = (-1, DIMENSION, DIMENSION)
         rows_k = np.array(rows_k).reshape(shape)
         rows_next = np.array(rows_next).reshape(shape)

@@ -142,3 +142,31 @@ def test_scaled_densities_scale_the_process_distances():
     rows = p[k[0]]
     np.testing.assert_allclose(whitened[k[0], :rows] * 2.0 ** (level / SCALE_GRID / 2), raw[k[0], :rows],
                                rtol=1e-9, atol=1e-12)
+
+
+def test_each_interval_gets_the_rows_of_its_own_mode_step_and_scale():
+    """``BatchProblem.set_modes`` shares one class among the intervals of one (mode, step, scale step): every
+    interval's rows equal :func:`lt_graph.graph.batched.interval_rows` of its own mode (switches marked), step and
+    scale, made for it alone."""
+    from factors.switching import modes_with_switches
+    from lt_graph.graph.batched import interval_rows
+
+    sim = simulate("cube", seed=5, duration_scale=0.03)
+    options = SmootherOptions(progress=False, marginals=False)
+    result = smooth(sim.log, sim.scene, options)
+    values = result.solves[-1].values
+    n = len(result.model.interval_modes)
+    modes = [("cv", "ca", "ct", "ca")[(k // 37) % 4] for k in range(n)]  # stretches of each mode, switches between
+    motion = motion_settings(sim.scene, options)
+    problem = BatchProblem(sim.log, sim.scene, values.states, modes, motion)
+    levels = np.random.default_rng(2).integers(-12, 12, len(modes))
+    problem.set_modes(modes, 2.0 ** (levels / SCALE_GRID))
+    klass, is_ct, rows_k, rows_next = problem._motion[:4]
+    steps = np.diff(problem.epoch_times)
+    marked = modes_with_switches(modes)
+    assert len(set(marked)) >= 3 and len(np.unique(klass)) < len(modes) / 5  # classes are shared
+    for k in np.random.default_rng(3).choice(len(modes), 200, replace=False).tolist() + [0, len(modes) - 1]:
+        ct, row_k, row_next = interval_rows(marked[k], float(steps[k]), motion, int(levels[k]))
+        assert is_ct[klass[k]] == ct
+        np.testing.assert_array_equal(rows_k[klass[k]], row_k)
+        np.testing.assert_array_equal(rows_next[klass[k]], row_next)
