@@ -75,3 +75,14 @@ def log_path(tmp_path: Path) -> Path:
     path = tmp_path / "log.csv"
     path.write_text(LOG)
     return path
+
+
+@pytest.fixture(scope="module")
+def short_cube(tmp_path_factory):
+    """5.5 s of the cube (seed 3) written to a folder: ``(folder, simulation)`` (the replay tests)."""
+    from lt_graph.sim import cube, write_simulation
+
+    out = tmp_path_factory.mktemp("cube")
+    sim = cube.simulate(seed=3, duration_scale=5.5 / cube.cube_trajectory().duration)
+    write_simulation(out, sim)
+    return out, sim

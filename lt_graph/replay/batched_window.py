@@ -280,7 +280,7 @@ class BatchedWindow:
         self._mode_names: list[str] = []
         self.interval_step = np.zeros(0)
         self.interval_level = np.zeros(0, np.int64)
-        self.interval_base = np.zeros(0, np.int64)  # the speed class's step (the schedule's base)
+        self.interval_base = np.ones(0)  # its speed class's density scale as it entered (the schedule's base)
         self._entry_speed: float | None = None  # the front end's speed at the newest epoch, as it entered
         self.row_epoch = np.zeros(0, np.int64)  # absolute epoch numbers, nondecreasing
         self.row_group = np.zeros(0, np.int64)
@@ -376,7 +376,7 @@ class BatchedWindow:
                 self.interval_mode = np.concatenate([self.interval_mode, [self._mode_code(m) for m in new_modes]])
                 self.interval_step = np.concatenate([self.interval_step, new_steps])
                 self.interval_base = np.concatenate([self.interval_base,
-                                                     self.model.speed_levels(0.5 * (speed[:-1] + speed[1:]))])
+                                                     self.model.speed_scales(0.5 * (speed[:-1] + speed[1:]))])
                 self.interval_level = np.concatenate([self.interval_level, np.zeros(len(new_classes), np.int64)])
             if len(self.tables.steps) > 4096:
                 self.klass = self.tables.compact(self.klass)[self.klass]
@@ -568,25 +568,23 @@ class BatchedWindow:
         n = len(self.klass)
         if not n or not (self._speed_scales or self._motion_dof is not None):
             return
-        states = self.states[:n + 1]
-        solved = np.arange(n) < min(self._solved, self.size) - 1
-        level = self.interval_base
-        if self._speed_scales and solved.any():
-            speed = np.linalg.norm(states[:, _VELOCITY], axis=1)
-            level = np.where(solved, self.model.speed_levels(0.5 * (speed[:-1] + speed[1:])), level)
-        if self._motion_dof is not None:
+        solved = max(min(self._solved, self.size) - 1, 0)  # the intervals [0, solved) have both epochs solved
+        scale = self.interval_base.copy()
+        if self._speed_scales and solved:
+            speed = np.linalg.norm(self.states[:solved + 1, _VELOCITY], axis=1)
+            scale[:solved] = self.model.speed_scales(0.5 * (speed[:-1] + speed[1:]))
+        if self._motion_dof is not None and solved:
             is_ct, rows_k, rows_next, _, _, _, steps = self.tables.arrays()
-            r = np.empty((n, DIMENSION))
-            jk, jn = np.empty((n, DIMENSION, DIMENSION)), np.empty((n, DIMENSION, DIMENSION))
-            _evaluate_motion(np.ascontiguousarray(states), self.klass, is_ct, rows_k, rows_next, steps, *_CT_INDEX, r,
-                             jk, jn)
-            p = np.array([PSD_ROWS.get(m, 0) for m in self._mode_names], np.int64)[self.interval_mode]
+            r, jk, jn = self._motion_buffers(solved)
+            _evaluate_motion(np.ascontiguousarray(self.states[:solved + 1]), self.klass[:solved], is_ct, rows_k,
+                             rows_next, steps, *_CT_INDEX, r, jk, jn)
+            p = np.array([PSD_ROWS.get(m, 0) for m in self._mode_names], np.int64)[self.interval_mode[:solved]]
             d2 = np.sum(np.where(np.arange(DIMENSION)[None, :] < p[:, None], r, 0.0) ** 2, axis=1) \
-                * np.exp2(self.interval_level / SCALE_GRID)  # (the distance at the unscaled density)
-            scale = scales_of_distances(d2, p, self._motion_dof, np.exp2(level / SCALE_GRID))
+                * np.exp2(self.interval_level[:solved] / SCALE_GRID)  # (the distance at the unscaled density)
             # an interval's weight from a solution only: a new epoch's IMM guess is not one (its residual would
             # loosen the interval, and a loosened interval can stay at the t's looser fixed point)
-            level = np.where(solved, np.rint(np.log2(scale) * SCALE_GRID).astype(np.int64), level)
+            scale[:solved] = scales_of_distances(d2, p, self._motion_dof, scale[:solved])
+        level = np.rint(np.log2(scale) * SCALE_GRID).astype(np.int64)
         changed = np.flatnonzero(level != self.interval_level)
         if not len(changed):
             return
@@ -601,6 +599,17 @@ class BatchedWindow:
         self._last = None
         if len(self.tables.steps) > 4096:
             self.klass = self.tables.compact(self.klass)[self.klass]
+
+    def _motion_buffers(self, n: int):
+        """``(r, jk, jn)`` of ``n`` intervals for :func:`_evaluate_motion`: views into buffers kept from update to
+        update (as :meth:`_workspace`, first touches of new memory are slow)."""
+        buffers = getattr(self, "_motion_scratch", None)
+        if buffers is None or len(buffers[0]) < n:
+            size = max(n, int(1.25 * (len(buffers[0]) if buffers is not None else 0)), 64)
+            buffers = (np.empty((size, DIMENSION)), np.empty((size, DIMENSION, DIMENSION)),
+                       np.empty((size, DIMENSION, DIMENSION)))
+            self._motion_scratch = buffers
+        return tuple(b[:n] for b in buffers)
 
     def _mode_code(self, mode: str) -> int:
         if mode not in self._mode_names:
@@ -624,11 +633,11 @@ class BatchedWindow:
         if prior is not None and self._expected_whitening is not None:
             # Student-t readings: the prior's curvature at their expected information, its gradient the t's
             # (the solve's): the epochs after it get the batch smoother's marginals, not the weights' information
-            curvature = self._marginal_prior(count, self._marginal_system(), y, lin_states, lin_border,
+            curvature = self._marginal_prior(count, self._marginal_system()[0], y, lin_states, lin_border,
                                              expected=True)[0]
             prior = (curvature,) + prior[1:]
         border_covariance = self.border_covariance()
-        system = self._marginal_system()
+        system = self._marginal_system()[0]
         chain = np.empty((count, len(_POSITION), len(_POSITION)))
         _leaving_marginals(system.chain_diagonal, system.chain_next, system.chain_border, border_covariance, count,
                            _POSITION, chain)
@@ -716,29 +725,36 @@ class BatchedWindow:
             self.update()
         if not self.nb:
             return np.zeros((0, 0))
-        lam = self._last[4]
-        system = self._marginal_system()
+        system, lam = self._marginal_system()
         schur = system.border + lam * np.eye(self.nb) - system.chain_schur
         return _border_inverse(0.5 * (schur + schur.T))  # (as ArrowSystem.marginals)
 
-    def _marginal_system(self) -> ArrowSystem:
-        """The last factorisation's system, or for Student-t readings the same window factorised at their expected
-        information (one more pass, kept until the next update: the marginals' system, as ``smooth``'s; the
-        marginal prior keeps the solve's factorisation, the eliminated epochs' weights at the t's solution)."""
+    def _marginal_system(self) -> tuple[ArrowSystem, float]:
+        """``(system, lambda)``: the last factorisation's, or for Student-t readings the same window factorised at
+        their expected information (one more pass, kept until the next update: the marginals' system, as
+        ``smooth``'s; the marginal prior keeps the solve's factorisation, the eliminated epochs' weights at the t's
+        solution).  A pivot that fails there is retried with more damping (and, if every damping fails, the
+        solve's system is taken: its marginals at the weights' information)."""
         system, _, states, border, lam = self._last
         if self._expected_whitening is None:
-            return system
+            return system, lam
         cached = getattr(self, "_expected", None)
         if cached is not None and cached[0] is self._last:
             return cached[1]
         current = self.states, self.border
         self.states, self.border = states, border  # (the factorisation's point)
+        found = (system, lam)
         try:
-            expected = self._solve_once(lam, expected=True)
+            for damping in (lam,) + tuple(d for d in _DAMPING if d > lam):
+                try:
+                    found = (self._solve_once(damping, expected=True), damping)
+                    break
+                except NotPositiveDefinite:
+                    self._flip = 1 - self._flip  # (the next try writes where this one did, not into the last's)
         finally:
             self.states, self.border = current
-        self._expected = (self._last, expected)
-        return expected
+        self._expected = (self._last, found)
+        return found
 
     def estimates(self) -> gtsam.Values:
         return gtsam.Values(self.border)

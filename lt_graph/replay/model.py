@@ -119,21 +119,26 @@ class ReplayModel:
         factor, robust, robust_k = student_reading_noise(self.noise.dof, for_marginals=expected)
         return factor, (self.robust if expected else robust), (self.robust_k if expected else robust_k)
 
-    def speed_levels(self, speed_m_s: np.ndarray) -> np.ndarray:
-        """Each interval's density scale step (``2^(level / SCALE_GRID)``, :meth:`lt_graph.graph.batched.BatchProblem.
-        set_modes`' grid) of its speed class (:func:`lt_graph.models.speed_densities.speed_class`; ``speed_m_s``: the
-        mean speed of its two epochs) under ``noise.speed_scales``; zeros without them."""
+    def speed_scales(self, speed_m_s: np.ndarray) -> np.ndarray:
+        """Each interval's density scale of its speed class (:func:`lt_graph.models.speed_densities.speed_class`;
+        ``speed_m_s``: the mean speed of its two epochs) under ``noise.speed_scales``; ones without them."""
         speed_m_s = np.asarray(speed_m_s, float)
         scales = getattr(self.noise, "speed_scales", None) if self.noise is not None else None
         if not scales:
-            return np.zeros(speed_m_s.shape, np.int64)
-        from ..graph.batched import SCALE_GRID
+            return np.ones(speed_m_s.shape)
         from ..models.speed_densities import SPEED_EDGES_M_S, speed_class
 
         table = np.ones(len(SPEED_EDGES_M_S) + 1)
         for c, value in scales.items():
             table[int(c)] = float(value)
-        return np.rint(np.log2(table[speed_class(speed_m_s)]) * SCALE_GRID).astype(np.int64)
+        return table[speed_class(speed_m_s)]
+
+    def speed_levels(self, speed_m_s: np.ndarray) -> np.ndarray:
+        """:meth:`speed_scales` as density scale steps (``2^(level / SCALE_GRID)``,
+        :meth:`lt_graph.graph.batched.BatchProblem.set_modes`' grid)."""
+        from ..graph.batched import SCALE_GRID
+
+        return np.rint(np.log2(self.speed_scales(speed_m_s)) * SCALE_GRID).astype(np.int64)
 
     # ------------------------------------------------------------------ unknowns
 
