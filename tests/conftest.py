@@ -78,8 +78,9 @@ def log_path(tmp_path: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def short_cube(tmp_path_factory):
-    """5.5 s of the cube (seed 3) written to a folder: ``(folder, simulation)`` (the replay tests)."""
+def standing_start_cube(tmp_path_factory):
+    """5.5 s of the cube run written to a folder, ``(folder, simulation)``: 3 s standing, then the first edge with
+    its speed ramps (seed 3; the replay tests)."""
     from lt_graph.sim import cube, write_simulation
 
     out = tmp_path_factory.mktemp("cube")

@@ -61,8 +61,8 @@ def _at(window, point, border):
     return step.copy(), border_step.copy(), window.border_covariance()
 
 
-def test_the_marginal_prior_is_the_exact_schur_complement(short_cube):
-    _, sim = short_cube
+def test_the_marginal_prior_is_the_exact_schur_complement(standing_start_cube):
+    _, sim = standing_start_cube
     window, full = _window(sim, 4200), _window(sim, 4200)  # moving (the target stands still for 3 s)
     n, m = window.size, 100
     assert n > 2 * m
@@ -103,8 +103,8 @@ def test_the_leaving_marginals_are_the_arrow_systems():
 
 
 @pytest.fixture(scope="module")
-def cube_runs(short_cube, tmp_path_factory):
-    folder, sim = short_cube
+def cube_runs(standing_start_cube, tmp_path_factory):
+    folder, sim = standing_start_cube
     out = tmp_path_factory.mktemp("runs")
     batched = replay(folder / "log.csv", folder / "scene.toml", 0.3, out / "batched", options=QUIET)
     isam2 = replay(folder / "log.csv", folder / "scene.toml", 0.3, out / "isam2", options=replace(QUIET, engine="isam2"))
@@ -169,7 +169,7 @@ def test_the_isam2_window_takes_what_the_batched_one_does_not():
         assert emitted + len(online.close().time_s) == len(sim.log)
 
 
-def test_the_replay_takes_the_time_stamp_term_of_a_noise_estimate(short_cube, tmp_path):
+def test_the_replay_takes_the_time_stamp_term_of_a_noise_estimate(standing_start_cube, tmp_path):
     """``replay --noise-from`` with a ``T1.sigma_time_s`` (Ulrich eq. 20-21, ``sigma_time * v`` along the target's
     velocity): both windows' sigmas equal the batch smoother's with the same noise model (the window takes the
     front end's velocity, the batch smoother the smoothed one), and at speed they are well above those without the
@@ -179,7 +179,7 @@ def test_the_replay_takes_the_time_stamp_term_of_a_noise_estimate(short_cube, tm
     from lt_graph.models.noise import noise_model_from_parameters
     from lt_graph.types import ParameterEstimate
 
-    folder, sim = short_cube
+    folder, sim = standing_start_cube
     sigmas = sim.scene.tracker("T1").measurement_sigmas
     names = ("T1.sigma_range_m", "T1.sigma_azimuth_rad", "T1.sigma_zenith_rad")
     estimate = [ParameterEstimate(n, float(s), None) for n, s in zip(names, sigmas)]

@@ -59,7 +59,8 @@ def _noise_runs(folder, sim, tmp_path, extra, engines):
     return runs, batch
 
 
-def test_the_replay_takes_the_speed_scales_and_the_student_t_process_noise_of_a_noise_estimate(short_cube, tmp_path):
+def test_the_replay_takes_the_speed_scales_and_the_student_t_process_noise_of_a_noise_estimate(standing_start_cube,
+                                                                                               tmp_path):
     """``replay --noise-from`` with speed-scheduled densities (``motion.speed_scale.*``) and a Student-t process noise
     (``motion.dof``): each interval's density scaled by its speed class and its t weight, reweighted at every update
     it spends in the window once its epochs are solved (a new epoch's class from the front end's speed).  At rest
@@ -68,7 +69,7 @@ def test_the_replay_takes_the_speed_scales_and_the_student_t_process_noise_of_a_
     two differ (up to 12 sigma at the corner at 4.05 s: the window's newest intervals take the front end's speed
     classes, the batch smoother's all take its smoothed ones; with the speed scales alone the window is the nearer
     of the two to the truth there, RMSE 11.8 against 15.5 um over the run), not in their sigmas' level."""
-    folder, sim = short_cube
+    folder, sim = standing_start_cube
     runs, batch = _noise_runs(folder, sim, tmp_path, {"motion.dof": 4.0, **SPEED_SCALES}, ("batched",))
     path = runs["with_batched"]
     np.testing.assert_array_equal(path.time_s, np.round(batch.time_s, 7))
@@ -83,7 +84,7 @@ def test_the_replay_takes_the_speed_scales_and_the_student_t_process_noise_of_a_
     assert np.median(without[rest]) > 1.2  # measured 1.34
 
 
-def test_the_replay_takes_the_student_t_readings_of_a_noise_estimate(short_cube, tmp_path):
+def test_the_replay_takes_the_student_t_readings_of_a_noise_estimate(standing_start_cube, tmp_path):
     """``replay --noise-from`` with Student-t readings (``T1.noise_dof``): the batched window solves them by their
     reweighting and takes its marginals (and its marginal prior's curvature) at their expected information, the
     ISAM2 window takes them as a Gaussian at that information.  Both windows' sigmas are the batch smoother's with
@@ -92,7 +93,7 @@ def test_the_replay_takes_the_student_t_readings_of_a_noise_estimate(short_cube,
     marginal prior at the weights' information the epochs after each leave were up to 8 % low.)  Compared at rest,
     the cube's first 3 s: with the IMM's modes the batch smoother's own t reweighting loses the later onsets (0.5 mm
     errors against 0.07 mm for the Gaussian), which is its matter, not the window's."""
-    folder, sim = short_cube
+    folder, sim = standing_start_cube
     runs, batch = _noise_runs(folder, sim, tmp_path, {"T1.noise_dof": 5.0}, ("batched", "isam2"))
     rest = batch.time_s < batch.time_s[0] + 3.0
     batched, isam2 = runs["with_batched"], runs["with_isam2"]
@@ -104,13 +105,13 @@ def test_the_replay_takes_the_student_t_readings_of_a_noise_estimate(short_cube,
     assert 0.85 < without < 0.95  # measured 0.920 (sqrt(8 / 10) = 0.894 for the readings' share alone)
 
 
-def test_the_in_memory_replay_takes_a_noise_estimate_as_the_file_replay(short_cube, tmp_path):
+def test_the_in_memory_replay_takes_a_noise_estimate_as_the_file_replay(standing_start_cube, tmp_path):
     """``lt.Replay(scene, noise=...)`` (a ``parameters.json`` path or its :class:`NoiseModel`) is ``replay
     --noise-from``: the same epochs and sigmas; a file without a noise estimate is an InputError."""
     from lt_graph.io.parameters import ParameterSet, read_parameters, write_parameters
     from lt_graph.models.noise import noise_model_from_parameters
 
-    folder, sim = short_cube
+    folder, sim = standing_start_cube
     file = _noise_file(tmp_path / "noise.json", sim, {"T1.noise_dof": 5.0, "motion.dof": 4.0, **SPEED_SCALES})
     summary = replay(folder / "log.csv", folder / "scene.toml", 0.3, tmp_path / "file", options=QUIET,
                      noise_from=file)

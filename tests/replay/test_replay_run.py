@@ -22,23 +22,14 @@ from lt_graph.io.path import read_path
 from lt_graph.io.scene import read_scene
 from lt_graph.replay import LagSmoother, ReplayOptions, replay
 from lt_graph.replay.stream import time_ordered
-from lt_graph.sim import cube, write_simulation
+from lt_graph.sim import write_simulation
 
 QUIET = ReplayOptions(progress=False)
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.fixture(scope="module")
-def short_cube(tmp_path_factory):
-    """5.5 s of the cube run: 3 s standing, then the first edge with its speed ramps (seed 3)."""
-    out = tmp_path_factory.mktemp("cube")
-    sim = cube.simulate(seed=3, duration_scale=5.5 / cube.cube_trajectory().duration)
-    write_simulation(out, sim)
-    return out, sim
-
-
-def test_replay_agrees_with_the_batch_smoother(short_cube, tmp_path):
-    folder, sim = short_cube
+def test_replay_agrees_with_the_batch_smoother(standing_start_cube, tmp_path):
+    folder, sim = standing_start_cube
     summary = replay(folder / "log.csv", folder / "scene.toml", 0.3, tmp_path, options=QUIET)
     path = read_path(summary.path)
     assert summary.epochs == len(path) == len(sim.log) and not summary.interrupted
@@ -78,8 +69,8 @@ def _wait_for_rows(path: Path, process: subprocess.Popen, rows: int, timeout: fl
 
 
 @pytest.mark.parametrize("number", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
-def test_an_interrupted_replay_leaves_a_valid_prefix(short_cube, tmp_path, number):
-    folder, _ = short_cube
+def test_an_interrupted_replay_leaves_a_valid_prefix(standing_start_cube, tmp_path, number):
+    folder, _ = standing_start_cube
     full = read_path(replay(folder / "log.csv", folder / "scene.toml", 0.1, tmp_path / "full", options=QUIET).path)
     process = _start(folder, tmp_path / "cut")
     path = tmp_path / "cut" / "path.csv"
@@ -98,8 +89,8 @@ def test_an_interrupted_replay_leaves_a_valid_prefix(short_cube, tmp_path, numbe
     np.testing.assert_array_equal(cut.covariance_m2, full.covariance_m2[:len(cut)])
 
 
-def test_input_errors_come_before_any_output(short_cube, tmp_path):
-    folder, _ = short_cube
+def test_input_errors_come_before_any_output(standing_start_cube, tmp_path):
+    folder, _ = standing_start_cube
     with pytest.raises(InputError, match="--lag"):
         replay(folder / "log.csv", folder / "scene.toml", -1.0, tmp_path / "a", options=QUIET)
     lines = (folder / "log.csv").read_text().splitlines()
@@ -118,8 +109,8 @@ def test_input_errors_come_before_any_output(short_cube, tmp_path):
     assert not (tmp_path / "c").exists()
 
 
-def test_parameters_from_a_previous_run_are_priors(short_cube, tmp_path):
-    folder, sim = short_cube
+def test_parameters_from_a_previous_run_are_priors(standing_start_cube, tmp_path):
+    folder, sim = standing_start_cube
     log = sim.log.select(slice(0, 1500))
     write_log(tmp_path / "log.csv", log)
     parameters = tmp_path / "parameters.json"
@@ -214,10 +205,10 @@ def test_a_log_of_static_points_only(tmp_path):
     assert (tmp_path / "out" / "parameters.json").exists()
 
 
-def test_a_beam_break_restarts_the_front_end(short_cube, tmp_path):
+def test_a_beam_break_restarts_the_front_end(standing_start_cube, tmp_path):
     from lt_graph.sim.faults import Gap, remove_intervals
 
-    folder, sim = short_cube
+    folder, sim = standing_start_cube
     log = remove_intervals(sim.log, [Gap("T1", 4.0, 4.6)])  # 0.6 s without readings on the first edge
     write_log(tmp_path / "log.csv", log)
     summary = replay(tmp_path / "log.csv", folder / "scene.toml", 0.3, tmp_path / "out", options=QUIET)
