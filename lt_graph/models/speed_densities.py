@@ -22,7 +22,7 @@ import numpy as np
 
 from .motion import MODELS
 
-__all__ = ["SPEED_EDGES_M_S", "CLASS_NAMES", "CLASS_LABELS", "speed_class", "interval_speed_scales"]
+__all__ = ["SPEED_EDGES_M_S", "CLASS_NAMES", "CLASS_LABELS", "speed_class", "class_scales", "interval_speed_scales"]
 
 #: the speed classes' edges [m/s]: class c holds speeds in [edge[c-1], edge[c])
 SPEED_EDGES_M_S = (1e-3, 1e-2, 1e-1)
@@ -42,8 +42,12 @@ def interval_speed_scales(states: np.ndarray, speed_scales: Mapping[int, float])
     """(n_epochs - 1,) each interval's density scale: its class's (1 for a class not in ``speed_scales``),
     the class of the mean of its two epochs' smoothed speeds (``states`` (n_epochs, 10))."""
     speed = np.linalg.norm(np.asarray(states, float)[:, _VELOCITY], axis=1)
-    mean = 0.5 * (speed[:-1] + speed[1:])
+    return class_scales(0.5 * (speed[:-1] + speed[1:]), speed_scales)
+
+
+def class_scales(speed_m_s: np.ndarray, speed_scales: Mapping[int, float]) -> np.ndarray:
+    """Each speed's class's density scale (1 for a class not in ``speed_scales``)."""
     table = np.ones(len(SPEED_EDGES_M_S) + 1)
     for c, s in speed_scales.items():
         table[int(c)] = float(s)
-    return table[speed_class(mean)]
+    return table[speed_class(speed_m_s)]

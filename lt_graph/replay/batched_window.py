@@ -463,14 +463,19 @@ class BatchedWindow:
             C += H[DIMENSION:, DIMENSION:]
             gb += grad[DIMENSION:]
 
+    def _reading_weights(self, expected: bool):
+        """``(whitening, loss code, k)`` of the window's rows: the solve's, or at the Student-t's expected
+        information (no loss)."""
+        if expected:
+            return self.row_whiten * self._expected_whitening, ROBUST_CODES[None], 1.0
+        return self.row_whiten, self.robust_code, self.robust_k
+
     def _solve_once(self, lam: float, expected: bool = False):
         """One fused linearise-and-factorise pass at the current values and its step (not applied).
         ``expected``: the readings at the Student-t's expected information, no loss, factorised only (the
         marginals' system: returns it alone)."""
         states, border = self.states, self.border
-        whiten, robust_code, robust_k = self.row_whiten, self.robust_code, self.robust_k
-        if expected:
-            whiten, robust_code, robust_k = self.row_whiten * self._expected_whitening, ROBUST_CODES[None], 1.0
+        whiten, robust_code, robust_k = self._reading_weights(expected)
         n, nb = len(states), self.nb
         D, E, B, g, y = self._workspace(n)
         C = np.zeros((nb, nb))
@@ -653,9 +658,7 @@ class BatchedWindow:
         """The marginal prior on ``[epoch m, border]`` from ``system`` (module docstring); ``expected``: the leaving
         readings at the Student-t's expected information (``system`` then :meth:`_marginal_system`'s)."""
         nb, dim = self.nb, DIMENSION
-        whiten, robust_code, robust_k = self.row_whiten, self.robust_code, self.robust_k
-        if expected:
-            whiten, robust_code, robust_k = self.row_whiten * self._expected_whitening, ROBUST_CODES[None], 1.0
+        whiten, robust_code, robust_k = self._reading_weights(expected)
         Y, L_next = system.chain_border, system.chain_next  # Y_k and M_k of the chain's factorisation
         M, Yl, yl = L_next[m - 1], Y[m - 1], y[m - 1]
         # the leaving epochs' readings' border blocks, and the previous prior's, at the factorisation's point

@@ -126,12 +126,9 @@ class ReplayModel:
         scales = getattr(self.noise, "speed_scales", None) if self.noise is not None else None
         if not scales:
             return np.ones(speed_m_s.shape)
-        from ..models.speed_densities import SPEED_EDGES_M_S, speed_class
+        from ..models.speed_densities import class_scales
 
-        table = np.ones(len(SPEED_EDGES_M_S) + 1)
-        for c, value in scales.items():
-            table[int(c)] = float(value)
-        return table[speed_class(speed_m_s)]
+        return class_scales(speed_m_s, scales)
 
     def speed_levels(self, speed_m_s: np.ndarray) -> np.ndarray:
         """:meth:`speed_scales` as density scale steps (``2^(level / SCALE_GRID)``,
