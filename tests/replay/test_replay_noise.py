@@ -68,7 +68,8 @@ def test_the_replay_takes_the_speed_scales_and_the_student_t_process_noise_of_a_
     modes, and the window's without them is 1.34x off (the first version left both out).  At the manoeuvres the
     two differ (up to 12 sigma at the corner at 4.05 s: the window's newest intervals take the front end's speed
     classes, the batch smoother's all take its smoothed ones; with the speed scales alone the window is the nearer
-    of the two to the truth there, RMSE 11.8 against 15.5 um over the run), not in their sigmas' level."""
+    of the two to the truth there, RMSE 11.8 against 15.5 um over the run; measured at 1db8a27), not in their
+    sigmas' level."""
     folder, sim = standing_start_cube
     runs, batch = _noise_runs(folder, sim, tmp_path, {"motion.dof": 4.0, **SPEED_SCALES}, ("batched",))
     path = runs["with_batched"]
